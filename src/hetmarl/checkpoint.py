@@ -1,0 +1,128 @@
+"""Run state on disk: written atomically, read with ``weights_only=True``, checked on load.
+
+A checkpoint is a plain dict of state dicts and numbers. It is written to a temporary file in
+the same directory, flushed to disk and renamed over the target, so a crash leaves either the
+old file or the new one, never half of one.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+
+import torch
+
+from hetmarl.errors import HetmarlError
+
+FORMAT_VERSION = 1
+REQUIRED_KEYS = ("format_version", "iteration", "frames", "model", "optimizer", "kl_coeff", "signature", "config")
+_ITER_FILE = re.compile(r"iter_(\d{6,})\.pt$")
+
+
+def atomic_write_bytes(path: Path, write) -> None:
+    """Call ``write(file_object)`` on a temp file, fsync it, then rename it to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, lambda f: f.write(text.encode()))
+
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    atomic_write_bytes(path, lambda f: torch.save(state, f))
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    """Load and sanity-check a checkpoint; bad files raise HetmarlError, never a traceback."""
+    path = Path(path)
+    if not path.is_file():
+        raise HetmarlError(f"checkpoint {str(path)!r} does not exist")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises many types for a truncated or foreign file
+        reason = str(err).strip().splitlines()[0][:120] if str(err).strip() else type(err).__name__
+        raise HetmarlError(f"checkpoint {str(path)!r} is corrupt or not a hetmarl checkpoint ({reason})") from None
+    if not isinstance(state, dict) or any(k not in state for k in REQUIRED_KEYS):
+        raise HetmarlError(f"checkpoint {str(path)!r} is not a hetmarl checkpoint (missing keys)")
+    if state["format_version"] != FORMAT_VERSION:
+        raise HetmarlError(
+            f"checkpoint {str(path)!r} has format {state['format_version']}, this hetmarl reads {FORMAT_VERSION}"
+        )
+    return state
+
+
+class CheckpointDir:
+    """``RUN/checkpoints/iter_NNNNNN.pt`` (the last ``keep`` of them) and ``best.pt``."""
+
+    def __init__(self, run_dir: Path, keep: int):
+        self.root = Path(run_dir) / "checkpoints"
+        self.keep = keep
+
+    def iteration_files(self) -> list[Path]:
+        if not self.root.is_dir():
+            return []
+        files = [p for p in self.root.iterdir() if _ITER_FILE.search(p.name)]
+        return sorted(files, key=lambda p: int(_ITER_FILE.search(p.name).group(1)))
+
+    def latest(self) -> Path | None:
+        files = self.iteration_files()
+        return files[-1] if files else None
+
+    @property
+    def best(self) -> Path:
+        return self.root / "best.pt"
+
+    def save(self, state: dict, is_best: bool) -> Path:
+        path = self.root / f"iter_{state['iteration']:06d}.pt"
+        save_checkpoint(path, state)
+        if is_best:
+            save_checkpoint(self.best, state)
+        for old in self.iteration_files()[: -self.keep]:
+            old.unlink(missing_ok=True)
+        return path
+
+    def save_best(self, state: dict) -> None:
+        save_checkpoint(self.best, state)
+
+    def drop_after(self, iteration: int) -> None:
+        """On resume: checkpoints newer than the one resumed from belong to a lost future."""
+        for p in self.iteration_files():
+            if int(_ITER_FILE.search(p.name).group(1)) > iteration:
+                p.unlink()
+
+
+def resolve_checkpoint(run_dir: str | Path, which: str = "last") -> Path:
+    """``last`` / ``best`` / a file path -> the checkpoint file, or HetmarlError."""
+    run_dir = Path(run_dir)
+    if which not in ("last", "best"):
+        return Path(which)
+    if not run_dir.is_dir():
+        raise HetmarlError(f"run directory {str(run_dir)!r} does not exist")
+    ckpts = CheckpointDir(run_dir, keep=1)
+    path = ckpts.latest() if which == "last" else ckpts.best
+    if path is None or not path.is_file():
+        raise HetmarlError(f"run directory {str(run_dir)!r} has no {which} checkpoint (checkpoints/ is empty)")
+    return path
+
+
+def remove_tree(path: Path) -> None:
+    shutil.rmtree(path)

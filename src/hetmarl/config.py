@@ -1,0 +1,371 @@
+"""Typed configuration: every knob of a run, with a docstring each.
+
+A run is fully described by one ``Config``. It is built in layers, later ones winning:
+
+    dataclass defaults -> preset (fast | paper) -> scenario paper defaults
+    -> YAML file (--config) -> ``key=value`` overrides (--set) -> CLI flags
+
+``resolve_config`` does that layering and ``Config.validate`` checks every value, raising
+``HetmarlError`` with the bad key, the bad value and what would be valid.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from hetmarl.errors import HetmarlError
+
+ACTIVATIONS = ("tanh", "relu", "elu", "silu")
+AGGREGATIONS = ("sum", "mean")
+DEVICES = ("auto", "cpu", "cuda")
+CURRICULA = ("none", "give_way_collision")
+
+
+@dataclass
+class EnvConfig:
+    scenario: str = "het_mass"
+    """VMAS scenario name (``hetmarl scenarios`` lists the built-in ones; any VMAS name works)."""
+    kwargs: dict = field(default_factory=dict)
+    """Scenario keyword arguments, applied on top of the scenario's paper defaults."""
+    max_steps: int | None = None
+    """Episode length (time-limit truncation, which bootstraps). None: the scenario's default."""
+    obs_noise: float | None = None
+    """Training observation noise: U(-sigma, sigma) added to every observation component.
+    None: the scenario's default (0 for most)."""
+    comm_range: float | None = None
+    """Communication range: agents farther apart exchange no messages. None: unlimited."""
+    pos_slice: list | None = None
+    """[start, stop) of the absolute position in an agent's observation. None: declared layout."""
+    vel_slice: list | None = None
+    """[start, stop) of the absolute velocity in an agent's observation. None: declared layout."""
+
+
+@dataclass
+class ModelConfig:
+    name: str = "hetgppo"
+    """Model family: gppo, hetgppo, ippo, gppo-index, mappo (see ``hetmarl.models``)."""
+    hidden: int = 64
+    """Width of every hidden layer (the paper's runs used 128; 64 trains as well and is 3x cheaper)."""
+    encoder_layers: int = 1
+    """Layers of the observation encoder (observation -> z_i)."""
+    message_layers: int = 1
+    """Layers of the message network phi(z_j || e_ij)."""
+    head_layers: int = 1
+    """Hidden layers of each decoder (policy and value) after the GNN."""
+    activation: str = "tanh"
+    """Activation function: tanh, relu, elu or silu."""
+    aggregation: str = "sum"
+    """How messages from the neighbourhood are combined: sum or mean."""
+
+
+@dataclass
+class PPOConfig:
+    batch_size: int = 60_000
+    """Environment steps collected per iteration (rounded up to whole episodes)."""
+    minibatch_size: int = 4_096
+    """Environment steps per gradient step (each holds every agent's sample)."""
+    epochs: int = 40
+    """Passes over the batch per iteration (RLlib's num_sgd_iter)."""
+    lr: float = 5e-5
+    """Adam learning rate."""
+    clip: float = 0.2
+    """PPO ratio clipping epsilon."""
+    gamma: float = 0.99
+    """Discount factor."""
+    gae_lambda: float = 0.9
+    """GAE lambda."""
+    entropy_coeff: float = 0.0
+    """Entropy bonus coefficient."""
+    kl_coeff: float = 0.01
+    """Initial coefficient of the KL penalty, adapted toward ``kl_target`` after each iteration."""
+    kl_target: float = 0.01
+    """KL target: the coefficient is x1.5 above 2x target and x0.5 below half of it."""
+    vf_coeff: float = 1.0
+    """Value-loss coefficient."""
+    max_grad_norm: float | None = 1.0
+    """Gradient-norm clipping threshold. None: no clipping."""
+
+
+@dataclass
+class TrainConfig:
+    iterations: int = 100
+    """Training iterations (one batch collected and learned from per iteration)."""
+    seed: int = 0
+    """Seed of everything: simulator, action sampling, minibatch order, initial weights."""
+    device: str = "auto"
+    """auto (cuda when present), cpu or cuda. Simulation and learning share the device."""
+    threads: int = 1
+    """torch CPU threads. 1 is fastest for these small networks on a shared 2-core machine."""
+    checkpoint_every: int = 10
+    """Write a checkpoint every N iterations (and always at the end)."""
+    keep_checkpoints: int = 3
+    """How many recent checkpoints to keep (the best one is kept in addition)."""
+    curriculum: str = "none"
+    """Per-iteration curriculum: none, or give_way_collision (paper appendix B)."""
+
+
+@dataclass
+class Config:
+    env: EnvConfig = field(default_factory=EnvConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    preset: str = "fast"
+    """Name of the preset the run started from (fast or paper); recorded for the report."""
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def validate(self) -> Config:
+        """Check every value; raise HetmarlError naming the first bad one."""
+        from hetmarl.models import MODELS  # late import: models import torch
+
+        e, m, p, t = self.env, self.model, self.ppo, self.train
+        _choice("model.name", m.name, tuple(MODELS))
+        _choice("model.activation", m.activation, ACTIVATIONS)
+        _choice("model.aggregation", m.aggregation, AGGREGATIONS)
+        _choice("train.device", t.device, DEVICES)
+        _choice("train.curriculum", t.curriculum, CURRICULA)
+        if t.curriculum == "give_way_collision" and e.scenario != "give_way":
+            raise HetmarlError(
+                f"train.curriculum=give_way_collision needs scenario give_way, not {e.scenario!r}"
+            )
+        if not isinstance(e.kwargs, dict):
+            raise HetmarlError(f"env.kwargs must be a mapping, got {e.kwargs!r}")
+        if "obs_noise" in e.kwargs:
+            raise HetmarlError(
+                "env.kwargs.obs_noise is not used: set env.obs_noise, which hetmarl applies "
+                "itself so that the noise also reaches the message edge features"
+            )
+        _positive_int("env.max_steps", e.max_steps, allow_none=True)
+        _non_negative("env.obs_noise", e.obs_noise, allow_none=True)
+        _non_negative("env.comm_range", e.comm_range, allow_none=True)
+        for key in ("pos_slice", "vel_slice"):
+            value = getattr(e, key)
+            if value is not None and not (
+                isinstance(value, (list, tuple))
+                and len(value) == 2
+                and all(isinstance(v, int) for v in value)
+                and 0 <= value[0] < value[1]
+            ):
+                raise HetmarlError(f"env.{key} must be [start, stop) with 0 <= start < stop, got {value!r}")
+        for key in ("hidden", "encoder_layers", "message_layers"):
+            _positive_int(f"model.{key}", getattr(m, key))
+        _non_negative_int("model.head_layers", m.head_layers)
+        _positive_int("ppo.batch_size", p.batch_size)
+        _positive_int("ppo.minibatch_size", p.minibatch_size)
+        _positive_int("ppo.epochs", p.epochs)
+        _in_open_unit("ppo.clip", p.clip, upper=math.inf)
+        _in_unit("ppo.gamma", p.gamma)
+        _in_unit("ppo.gae_lambda", p.gae_lambda)
+        _in_open_unit("ppo.lr", p.lr, upper=1.0)
+        for key in ("entropy_coeff", "kl_coeff", "vf_coeff"):
+            _non_negative(f"ppo.{key}", getattr(p, key))
+        _in_open_unit("ppo.kl_target", p.kl_target, upper=math.inf)
+        if p.max_grad_norm is not None:
+            _in_open_unit("ppo.max_grad_norm", p.max_grad_norm, upper=math.inf)
+        _positive_int("train.iterations", t.iterations)
+        _non_negative_int("train.seed", t.seed)
+        _positive_int("train.threads", t.threads)
+        _positive_int("train.checkpoint_every", t.checkpoint_every)
+        _positive_int("train.keep_checkpoints", t.keep_checkpoints)
+        return self
+
+
+# --------------------------------------------------------------------------- presets
+# Presets change PPO and training settings only; model sizes stay at their defaults.
+PRESETS: dict[str, dict[str, Any]] = {
+    # The paper's appendix A, table 1.
+    "paper": {
+        "ppo.batch_size": 60_000,
+        "ppo.minibatch_size": 4_096,
+        "ppo.epochs": 40,
+        "ppo.lr": 5e-5,
+        "ppo.clip": 0.2,
+        "ppo.gamma": 0.99,
+        "ppo.gae_lambda": 0.9,
+        "ppo.entropy_coeff": 0.0,
+        "ppo.kl_coeff": 0.01,
+        "ppo.kl_target": 0.01,
+        "train.iterations": 500,
+    },
+    # Tuned for wall-clock on a 2-core laptop: fewer, larger gradient steps per frame.
+    "fast": {
+        "ppo.batch_size": 30_000,
+        "ppo.minibatch_size": 6_000,
+        "ppo.epochs": 8,
+        "ppo.lr": 1e-3,
+        "train.iterations": 60,
+    },
+}
+
+
+# --------------------------------------------------------------------------- building
+def resolve_config(
+    scenario: str | None = None,
+    preset: str = "fast",
+    file: str | Path | None = None,
+    overrides: list[str] | dict[str, Any] | None = None,
+) -> Config:
+    """Build and validate a Config from the layers described in the module docstring."""
+    from hetmarl.envs.registry import scenario_defaults  # late: registry is light, but keep config standalone
+
+    _choice("--preset", preset, tuple(PRESETS))
+    layers: list[dict[str, Any]] = [dict(PRESETS[preset]), {"preset": preset}]
+    file_layer = _flatten(load_yaml(file)) if file is not None else {}
+    override_layer = parse_overrides(overrides or [])
+    name = scenario or override_layer.get("env.scenario") or file_layer.get("env.scenario")
+    if name is None:
+        name = EnvConfig.scenario
+    layers.append({"env.scenario": name, **scenario_defaults(name, preset)})
+    layers += [file_layer, override_layer]
+    if scenario is not None:
+        layers.append({"env.scenario": scenario})
+
+    cfg = Config()
+    for layer in layers:
+        for key, value in layer.items():
+            set_key(cfg, key, value)
+    return cfg.validate()
+
+
+def config_from_dict(data: dict) -> Config:
+    """Rebuild a Config from ``Config.to_dict()`` output (e.g. a run's config.yaml)."""
+    cfg = Config()
+    for key, value in _flatten(data).items():
+        set_key(cfg, key, value)
+    return cfg.validate()
+
+
+def load_yaml(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise HetmarlError(f"config file {str(path)!r} does not exist")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise HetmarlError(f"config file {str(path)!r} is not valid YAML: {err}".splitlines()[0]) from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise HetmarlError(f"config file {str(path)!r} must hold a mapping, got {type(data).__name__}")
+    return data
+
+
+def parse_overrides(overrides: list[str] | dict[str, Any]) -> dict[str, Any]:
+    """``["ppo.lr=1e-4", "env.kwargs.v_range=0.4"]`` -> ``{"ppo.lr": 1e-4, ...}`` (YAML-typed values)."""
+    if isinstance(overrides, dict):
+        return dict(overrides)
+    parsed = {}
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise HetmarlError(f"--set expects key=value, got {item!r}")
+        try:
+            parsed[key.strip()] = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            raise HetmarlError(f"--set {item!r}: the value is not valid YAML") from None
+    return parsed
+
+
+def set_key(cfg: Config, dotted: str, value: Any) -> None:
+    """Set ``section.field`` (or ``env.kwargs.NAME``) on cfg, checking that the key exists."""
+    parts = dotted.split(".")
+    if parts[:2] == ["env", "kwargs"] and len(parts) > 2:
+        cfg.env.kwargs = {**cfg.env.kwargs, ".".join(parts[2:]): value}
+        return
+    if len(parts) == 1 and parts[0] == "preset":
+        cfg.preset = value
+        return
+    sections = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.name != "preset"}
+    if len(parts) != 2 or parts[0] not in sections:
+        valid = ", ".join(f"{s}.*" for s in sections)
+        raise HetmarlError(f"unknown config key {dotted!r}; keys look like {valid}")
+    section = sections[parts[0]]
+    names = [f.name for f in dataclasses.fields(section)]
+    if parts[1] not in names:
+        raise HetmarlError(
+            f"unknown config key {dotted!r}; {parts[0]} has: {', '.join(names)}"
+        )
+    current = getattr(section, parts[1])
+    setattr(section, parts[1], _coerce(dotted, value, current, section, parts[1]))
+
+
+def _coerce(dotted: str, value: Any, current: Any, section: Any, name: str) -> Any:
+    """Light type checking: ints where ints are expected, numbers where floats are."""
+    kind = {f.name: f.type for f in dataclasses.fields(section)}[name]
+    if value is None:
+        if "None" in str(kind):
+            return None
+        raise HetmarlError(f"{dotted} may not be null")
+    if "float" in str(kind):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise HetmarlError(f"{dotted} must be a number, got {value!r}")
+        return float(value)
+    if "int" in str(kind) and "float" not in str(kind):
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            raise HetmarlError(f"{dotted} must be an integer, got {value!r}")
+        return value
+    if "str" in str(kind) and not isinstance(value, str):
+        raise HetmarlError(f"{dotted} must be a string, got {value!r}")
+    if "dict" in str(kind) and not isinstance(value, dict):
+        raise HetmarlError(f"{dotted} must be a mapping, got {value!r}")
+    return value
+
+
+def _flatten(data: dict, prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in data.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, dict) and dotted != "env.kwargs" and not dotted.startswith("env.kwargs."):
+            flat.update(_flatten(value, dotted + "."))
+        elif dotted == "env.kwargs" and isinstance(value, dict):
+            for k, v in value.items():
+                flat[f"env.kwargs.{k}"] = v
+        else:
+            flat[dotted] = value
+    return flat
+
+
+# --------------------------------------------------------------------------- checks
+def _choice(key: str, value: Any, valid: tuple) -> None:
+    if value not in valid:
+        raise HetmarlError(f"{key}={value!r} is not valid; choose one of: {', '.join(map(str, valid))}")
+
+
+def _positive_int(key: str, value: Any, allow_none: bool = False) -> None:
+    if value is None and allow_none:
+        return
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise HetmarlError(f"{key}={value!r} is out of range; it must be an integer >= 1")
+
+
+def _non_negative_int(key: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise HetmarlError(f"{key}={value!r} is out of range; it must be an integer >= 0")
+
+
+def _non_negative(key: str, value: Any, allow_none: bool = False) -> None:
+    if value is None and allow_none:
+        return
+    if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise HetmarlError(f"{key}={value!r} is out of range; it must be a number >= 0")
+
+
+def _in_unit(key: str, value: float) -> None:
+    if not 0.0 <= value <= 1.0:
+        raise HetmarlError(f"{key}={value!r} is out of range; it must lie in [0, 1]")
+
+
+def _in_open_unit(key: str, value: float, upper: float) -> None:
+    if not (0.0 < value <= upper) or math.isnan(value):
+        bound = "a positive number" if upper == math.inf else f"in (0, {upper}]"
+        raise HetmarlError(f"{key}={value!r} is out of range; it must be {bound}")

@@ -1,0 +1,201 @@
+"""TeamEnv: a batch of VMAS worlds seen as tensors ``[envs, agents, ...]``.
+
+This is the only module that imports ``vmas``. It owns what sits between the simulator and a
+learner: checked scenario kwargs, the observation layout, observation noise (added here, once,
+so that it reaches the GNN's edge features exactly as sensor noise would on a robot), action
+scaling, and a per-environment success signal.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import os
+import re
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from hetmarl.config import EnvConfig
+from hetmarl.envs.registry import spec_for
+from hetmarl.errors import HetmarlError
+
+
+@dataclass(frozen=True)
+class EnvSignature:
+    """What a trained model must agree with to be used on an environment."""
+
+    scenario: str
+    n_agents: int
+    obs_dim: int
+    act_dim: int
+
+    def check(self, other: EnvSignature, what: str) -> None:
+        if self != other:
+            raise HetmarlError(
+                f"{what} was trained on {self.scenario} (agents={self.n_agents}, obs={self.obs_dim}, "
+                f"act={self.act_dim}) but the environment is {other.scenario} (agents={other.n_agents}, "
+                f"obs={other.obs_dim}, act={other.act_dim})"
+            )
+
+
+@functools.cache
+def available_scenarios() -> dict[str, Path]:
+    """Every scenario file VMAS ships, by name."""
+    # ``vmas.scenarios`` the attribute is a list of names; the module is what holds the files.
+    root = Path(importlib.import_module("vmas.scenarios").__file__).parent
+    found = {}
+    for dirpath, _, files in os.walk(root):
+        for f in files:
+            if f.endswith(".py") and not f.startswith("__"):
+                found.setdefault(f[:-3], Path(dirpath) / f)
+    return dict(sorted(found.items()))
+
+
+@functools.cache
+def scenario_kwarg_names(name: str) -> tuple[str, ...]:
+    """Keyword arguments a scenario reads (VMAS itself only warns on unknown ones)."""
+    source = available_scenarios()[name].read_text()
+    return tuple(sorted(set(re.findall(r"kwargs\.(?:pop|get)\(\s*[\"'](\w+)[\"']", source))))
+
+
+def check_scenario(name: str, kwargs: dict) -> None:
+    scenarios = available_scenarios()
+    if name not in scenarios:
+        raise HetmarlError(f"unknown scenario {name!r}; VMAS has: {', '.join(scenarios)}")
+    valid = scenario_kwarg_names(name)
+    for key in kwargs:
+        if key not in valid:
+            raise HetmarlError(
+                f"scenario {name} takes no kwarg {key!r}; it takes: {', '.join(valid) or 'none'}"
+            )
+
+
+class TeamEnv:
+    """``num_envs`` copies of one scenario, stepped together.
+
+    Observations are ``[E, A, obs_dim]`` (zero-padded if agents differ), actions ``[E, A,
+    act_dim]`` in the policy's normalised units (clamped to [-1, 1], then scaled by each agent's
+    ``u_range``), rewards ``[E, A]``.
+    """
+
+    def __init__(self, cfg: EnvConfig, num_envs: int, device: str | torch.device = "cpu", seed: int = 0):
+        import vmas
+
+        check_scenario(cfg.scenario, cfg.kwargs)
+        self.cfg = cfg
+        self.spec = spec_for(cfg.scenario)
+        self.num_envs = num_envs
+        self.device = torch.device(device)
+        self.obs_noise = float(cfg.obs_noise or 0.0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # VMAS warns about gym spaces; kwargs are checked above
+            self.env = vmas.make_env(
+                scenario=cfg.scenario,
+                num_envs=num_envs,
+                device=self.device,
+                continuous_actions=True,
+                seed=seed,
+                clamp_actions=True,
+                terminated_truncated=True,
+                **cfg.kwargs,
+            )
+        self.agents = self.env.agents
+        self.n_agents = len(self.agents)
+        self.obs_sizes = [int(self.env.observation_space[i].shape[0]) for i in range(self.n_agents)]
+        self.act_sizes = [self.env.get_agent_action_size(a) for a in self.agents]
+        self.obs_dim, self.act_dim = max(self.obs_sizes), max(self.act_sizes)
+        self.u_range = torch.zeros(self.n_agents, self.act_dim, device=self.device)
+        for i, agent in enumerate(self.agents):
+            self.u_range[i, : self.act_sizes[i]] = torch.as_tensor(agent.u_range, dtype=torch.float32)
+        self.pos_slice = slice(*(cfg.pos_slice or self.spec.pos_slice))
+        self.vel_slice = slice(*(cfg.vel_slice or self.spec.vel_slice))
+        self._check_layout()
+        self.noise_gen = torch.Generator(device=self.device)
+        self.seed(seed)
+
+    # ------------------------------------------------------------------ layout
+    def _check_layout(self) -> None:
+        for key, sl in (("env.pos_slice", self.pos_slice), ("env.vel_slice", self.vel_slice)):
+            if sl.stop - sl.start != 2 or sl.stop > min(self.obs_sizes):
+                raise HetmarlError(
+                    f"{key}=[{sl.start}, {sl.stop}] does not fit {self.cfg.scenario}: it must span 2 "
+                    f"features inside the observation of size {min(self.obs_sizes)}"
+                )
+        if max(self.pos_slice.start, self.vel_slice.start) < min(self.pos_slice.stop, self.vel_slice.stop):
+            raise HetmarlError("env.pos_slice and env.vel_slice overlap; they must name different features")
+
+    @property
+    def signature(self) -> EnvSignature:
+        return EnvSignature(self.cfg.scenario, self.n_agents, self.obs_dim, self.act_dim)
+
+    def positions(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs[..., self.pos_slice]
+
+    def velocities(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs[..., self.vel_slice]
+
+    # ------------------------------------------------------------------ stepping
+    def seed(self, seed: int) -> None:
+        """Seed the simulator (VMAS keeps one RNG for the whole process) and the noise."""
+        self.env.seed(seed)
+        self.noise_gen.manual_seed(seed + 1)
+
+    def reset(self) -> torch.Tensor:
+        return self._observe(self.env.reset())
+
+    def reset_at(self, index: int) -> torch.Tensor:
+        """Reset one env and return the whole batch's observation (a Python-level loop in VMAS)."""
+        self.env.reset_at(index, return_observations=False)
+        return self._observe(self.env.get_from_scenario(True, False, False, False)[0])
+
+    def step(self, action: torch.Tensor):
+        """Advance all envs; returns (obs, reward [E, A], terminated [E], success [E] or None, extras).
+
+        ``extras`` maps each of the scenario's ``episode_metrics`` to a per-env tensor ``[E]``.
+        """
+        scaled = action.clamp(-1.0, 1.0) * self.u_range
+        actions = [scaled[:, i, : self.act_sizes[i]] for i in range(self.n_agents)]
+        obs, rewards, terminated, _, infos = self.env.step(actions)
+        reward = torch.stack(rewards, dim=-1)
+        success = self._success(infos)
+        if self.spec.success == "passed":
+            # joint_passage*'s done() is wrong when batched (true only when every env is done).
+            terminated = torch.zeros_like(terminated)
+        extras = {k: infos[0][k].reshape(self.num_envs).float() for k in self.spec.episode_metrics}
+        return self._observe(obs), reward, terminated.bool(), success, extras
+
+    def _success(self, infos) -> torch.Tensor | None:
+        if self.spec.success == "goal_reached":
+            return self.env.scenario.goal_reached.bool().clone()
+        if self.spec.success == "passed":
+            return infos[0]["passed"].reshape(self.num_envs).bool()
+        return None
+
+    def _observe(self, obs_list) -> torch.Tensor:
+        obs = torch.zeros(self.num_envs, self.n_agents, self.obs_dim, device=self.device)
+        for i, o in enumerate(obs_list):
+            obs[:, i, : self.obs_sizes[i]] = o
+        if self.obs_noise > 0:
+            noise = torch.rand(obs.shape, generator=self.noise_gen, device=self.device)
+            obs = obs + (2 * noise - 1) * self.obs_noise
+        return obs
+
+    @property
+    def has_success(self) -> bool:
+        return self.spec.success is not None
+
+    # ------------------------------------------------------------------ curricula, rendering
+    def set_scenario_param(self, name: str, value) -> None:
+        if not hasattr(self.env.scenario, name):
+            raise HetmarlError(f"scenario {self.cfg.scenario} has no parameter {name!r}")
+        setattr(self.env.scenario, name, value)
+
+    def scenario_param(self, name: str):
+        return getattr(self.env.scenario, name)
+
+    def render(self, index: int = 0):
+        """One RGB frame of env ``index`` (headless)."""
+        return self.env.render(mode="rgb_array", env_index=index, visualize_when_rgb=False)

@@ -1,0 +1,104 @@
+"""Actor-critic families, all built from the agent-dimension layer.
+
+| name        | parameters | communication | critic                          |
+|-------------|------------|---------------|---------------------------------|
+| gppo        | shared     | GNN           | local (from h_i)                |
+| hetgppo     | per agent  | GNN           | local (from h_i)                |
+| ippo        | shared     | none          | local (from z_i)                |
+| gppo-index  | shared     | GNN           | local; one-hot agent index in the encoder input (explicit typing, §6.1) |
+| mappo       | shared     | none          | central: all agents' observations |
+
+Every network sees an observation without its absolute position (that only enters through the
+relative edge features), so the team's output is invariant to translations.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from hetmarl.config import ModelConfig
+from hetmarl.models.gnn import MessagePassing
+from hetmarl.models.layers import AgentMLP
+
+LOG_STD_INIT = math.log(0.5)  # initial action std of 0.5 (in units of the action range)
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0
+
+
+@dataclass(frozen=True)
+class Family:
+    shared: bool
+    comm: bool
+    index: bool = False
+    central_critic: bool = False
+
+
+MODELS: dict[str, Family] = {
+    "gppo": Family(shared=True, comm=True),
+    "hetgppo": Family(shared=False, comm=True),
+    "ippo": Family(shared=True, comm=False),
+    "gppo-index": Family(shared=True, comm=True, index=True),
+    "mappo": Family(shared=True, comm=False, central_critic=True),
+}
+
+
+class ActorCritic(nn.Module):
+    """obs ``[..., A, obs_dim]`` -> (action mean, action log-std ``[..., A, act_dim]``, value ``[..., A]``)."""
+
+    def __init__(
+        self,
+        cfg: ModelConfig,
+        n_agents: int,
+        obs_dim: int,
+        act_dim: int,
+        pos_slice: slice,
+        vel_slice: slice,
+        comm_range: float | None,
+    ):
+        super().__init__()
+        self.family = MODELS[cfg.name]
+        self.n_agents, self.obs_dim, self.act_dim = n_agents, obs_dim, act_dim
+        self.pos_slice, self.vel_slice = pos_slice, vel_slice
+        groups = 1 if self.family.shared else n_agents
+        h, act = cfg.hidden, cfg.activation
+        keep = [k for k in range(obs_dim) if not pos_slice.start <= k < pos_slice.stop]
+        self.register_buffer("keep", torch.tensor(keep), persistent=False)
+        self.register_buffer("agent_index", torch.eye(n_agents), persistent=False)
+        enc_in = len(keep) + (n_agents if self.family.index else 0)
+        self.encoder = AgentMLP(groups, n_agents, enc_in, h, h, cfg.encoder_layers, act)
+        self.gnn = (
+            MessagePassing(groups, n_agents, h, cfg.message_layers, act, cfg.aggregation, comm_range)
+            if self.family.comm
+            else None
+        )
+        self.policy_head = AgentMLP(groups, n_agents, h, h, 2 * act_dim, cfg.head_layers + 1, act, activate_last=False, last_gain=0.01)
+        with torch.no_grad():
+            self.policy_head[-1].bias[..., act_dim:] = LOG_STD_INIT
+        if self.family.central_critic:
+            # One critic reads the whole team's observation and values every agent.
+            self.critic = AgentMLP(1, 1, n_agents * obs_dim, h, n_agents, cfg.head_layers + 1, act, activate_last=False, last_gain=1.0)
+        else:
+            self.value_head = AgentMLP(groups, n_agents, h, h, 1, cfg.head_layers + 1, act, activate_last=False, last_gain=1.0)
+
+    def forward(self, obs: torch.Tensor):
+        x = obs.index_select(-1, self.keep)
+        if self.family.index:
+            x = torch.cat([x, self.agent_index.expand(*obs.shape[:-1], self.n_agents)], dim=-1)
+        hidden = self.encoder(x)
+        if self.gnn is not None:
+            hidden = self.gnn(hidden, obs[..., self.pos_slice], obs[..., self.vel_slice])
+        out = self.policy_head(hidden)
+        mean, log_std = out[..., : self.act_dim], out[..., self.act_dim :].clamp(LOG_STD_MIN, LOG_STD_MAX)
+        if self.family.central_critic:
+            value = self.critic(obs.flatten(-2).unsqueeze(-2)).squeeze(-2)
+        else:
+            value = self.value_head(hidden).squeeze(-1)
+        return mean, log_std, value
+
+
+def build_model(cfg: ModelConfig, env) -> ActorCritic:
+    """The model for ``env`` (anything with n_agents, obs_dim, act_dim, pos/vel slices, cfg.comm_range)."""
+    return ActorCritic(cfg, env.n_agents, env.obs_dim, env.act_dim, env.pos_slice, env.vel_slice, env.cfg.comm_range)

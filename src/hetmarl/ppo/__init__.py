@@ -1,0 +1,7 @@
+"""Multi-agent PPO: rollout collection, per-agent GAE, the clipped update with adaptive KL."""
+
+from hetmarl.ppo.gae import gae
+from hetmarl.ppo.rollout import EpisodeStats, Rollout, collect
+from hetmarl.ppo.update import Batch, NonFiniteError, make_batch, update
+
+__all__ = ["Batch", "EpisodeStats", "NonFiniteError", "Rollout", "collect", "gae", "make_batch", "update"]

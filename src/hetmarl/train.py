@@ -1,0 +1,268 @@
+"""Training: ``train(config) -> RunResult``, the one entry point the CLI, sweeps and tests call.
+
+The loop reads in the order it runs. Each iteration:
+
+  1. seed the simulator and the sampler from (seed, iteration), so a resumed run replays exactly
+  2. let callbacks (curricula) adjust the scenario
+  3. collect one batch of whole episodes with the current policy
+  4. per-agent GAE, then ``epochs`` passes of minibatch PPO; adapt the KL coefficient
+  5. log metrics (CSV + TensorBoard), snapshot the state, write checkpoints when due
+
+Nothing touches the disk until the environment and the model have been built, so bad input
+leaves no half-made run directory behind.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import shutil
+import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+import yaml
+
+from hetmarl.checkpoint import FORMAT_VERSION, CheckpointDir, atomic_write_text, load_checkpoint
+from hetmarl.config import Config, config_from_dict
+from hetmarl.curriculum import Callback, build_curriculum
+from hetmarl.envs import EnvSignature, TeamEnv
+from hetmarl.errors import HetmarlError
+from hetmarl.logger import MetricsLogger
+from hetmarl.models import build_model
+from hetmarl.ppo import NonFiniteError, collect, make_batch, update
+
+
+class TrainingInterrupted(Exception):
+    """Ctrl-C: the last completed iteration was saved."""
+
+    def __init__(self, run_dir: Path, iteration: int):
+        super().__init__(f"interrupted; saved iteration {iteration} in {run_dir}")
+        self.run_dir, self.iteration = run_dir, iteration
+
+
+@dataclass
+class RunResult:
+    run_dir: Path
+    iterations: int
+    frames: int
+    metrics: dict[str, float]
+    """Metrics of the last iteration."""
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "cuda" and not torch.cuda.is_available():
+        raise HetmarlError("train.device=cuda but no CUDA device is available; use cpu or auto")
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def iteration_seed(seed: int, iteration: int) -> int:
+    return (seed * 1_000_003 + iteration) % (2**31 - 1)
+
+
+def num_envs_for(cfg: Config) -> int:
+    """Whole episodes per batch: ceil(batch_size / episode length)."""
+    return max(1, math.ceil(cfg.ppo.batch_size / cfg.env.max_steps))
+
+
+def default_run_dir(cfg: Config) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{cfg.env.scenario}-{cfg.model.name}-s{cfg.train.seed}-{stamp}"
+
+
+class Trainer:
+    def __init__(self, cfg: Config, callbacks: list[Callback] | None = None):
+        self.cfg = cfg
+        torch.set_num_threads(cfg.train.threads)
+        self.device = resolve_device(cfg.train.device)
+        self.env = TeamEnv(cfg.env, num_envs_for(cfg), self.device, seed=cfg.train.seed)
+        torch.manual_seed(cfg.train.seed)
+        self.model = build_model(cfg.model, self.env).to(self.device)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.ppo.lr)
+        self.callbacks = build_curriculum(cfg.train.curriculum) + list(callbacks or [])
+        self.sampler = torch.Generator(device=self.device)
+        self.shuffler = torch.Generator()
+        self.iteration = 0
+        self.frames = 0
+        self.elapsed = 0.0
+        self.kl_coeff = cfg.ppo.kl_coeff
+        self.best_reward = -math.inf
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self) -> dict:
+        return {
+            "format_version": FORMAT_VERSION,
+            "iteration": self.iteration,
+            "frames": self.frames,
+            "elapsed_s": self.elapsed,
+            "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "kl_coeff": self.kl_coeff,
+            "best_reward": self.best_reward,
+            "callbacks": [cb.state_dict() for cb in self.callbacks],
+            "signature": vars(self.env.signature),
+            "config": self.cfg.to_dict(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        EnvSignature(**state["signature"]).check(self.env.signature, "the checkpoint")
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.iteration, self.frames = int(state["iteration"]), int(state["frames"])
+        self.elapsed = float(state.get("elapsed_s", 0.0))
+        self.kl_coeff, self.best_reward = float(state["kl_coeff"]), float(state["best_reward"])
+        for cb, cb_state in zip(self.callbacks, state.get("callbacks", [])):
+            cb.load_state_dict(cb_state)
+
+    # ------------------------------------------------------------------ one iteration
+    def run_iteration(self) -> dict[str, float]:
+        cfg = self.cfg
+        seed = iteration_seed(cfg.train.seed, self.iteration)
+        self.env.seed(seed)
+        self.sampler.manual_seed(seed)
+        self.shuffler.manual_seed(seed)
+        for cb in self.callbacks:
+            cb.on_iteration_start(self, self.iteration)
+
+        t0 = time.perf_counter()
+        self.model.eval()
+        rollout, episodes = collect(self.env, self.model, cfg.env.max_steps, self.sampler)
+        t1 = time.perf_counter()
+        self.model.train()
+        batch = make_batch(rollout, cfg.ppo)
+        self.kl_coeff, stats = update(self.model, self.optimizer, batch, cfg.ppo, self.kl_coeff, self.shuffler)
+        t2 = time.perf_counter()
+
+        self.iteration += 1
+        self.frames += rollout.frames
+        self.elapsed += t2 - t0
+        returns = episodes.returns.mean(-1)  # per-agent return, averaged over agents
+        metrics = {
+            "rollout/reward_mean": float(returns.mean()),
+            "rollout/reward_std": float(returns.std()) if len(returns) > 1 else 0.0,
+            "rollout/success": float(episodes.success.float().mean()) if episodes.success is not None else math.nan,
+            "rollout/episodes": float(len(returns)),
+            **{f"rollout/{k}": float(v.mean()) for k, v in episodes.extras.items()},
+            **{f"train/{k}": v for k, v in stats.items()},
+            "time/frames": float(self.frames),
+            "time/fps": rollout.frames / (t2 - t0),
+            "time/collect_fps": rollout.frames / (t1 - t0),
+            "time/collect_s": t1 - t0,
+            "time/update_s": t2 - t1,
+            "time/elapsed_s": self.elapsed,
+        }
+        for cb in self.callbacks:
+            cb.on_iteration_end(self, self.iteration - 1, metrics)
+            metrics.update(cb.metrics())
+        return metrics
+
+
+# ---------------------------------------------------------------------- entry point
+def train(
+    cfg: Config | None = None,
+    out: str | Path | None = None,
+    overwrite: bool = False,
+    resume: str | Path | None = None,
+    progress: bool = False,
+    tensorboard: bool = True,
+    callbacks: list[Callback] | None = None,
+    iterations: int | None = None,
+) -> RunResult:
+    """Train a new run (``cfg``, written to ``out``) or continue one (``resume=RUN_DIR``).
+
+    On resume the run's own config.yaml is used; ``iterations`` may extend it.
+    """
+    if resume is not None:
+        run_dir = Path(resume)
+        ckpt_path = CheckpointDir(run_dir, keep=1).latest()
+        if not (run_dir / "config.yaml").is_file() or ckpt_path is None:
+            raise HetmarlError(f"--resume {str(run_dir)!r}: not a run directory with a checkpoint")
+        cfg = config_from_dict(yaml.safe_load((run_dir / "config.yaml").read_text()))
+        state = load_checkpoint(ckpt_path)
+    else:
+        if cfg is None:
+            raise HetmarlError("train() needs a config or resume=RUN_DIR")
+        run_dir = Path(out) if out is not None else default_run_dir(cfg)
+        if run_dir.exists() and any(run_dir.iterdir()) and not overwrite:
+            raise HetmarlError(f"run directory {str(run_dir)!r} already exists; pass --resume to continue it or --overwrite")
+        state = None
+    if iterations is not None:
+        cfg.train.iterations = iterations
+        cfg.validate()
+
+    trainer = Trainer(cfg, callbacks)  # builds env + model: bad input fails here, before any file
+    if state is not None:
+        trainer.load_state_dict(state)
+        CheckpointDir(run_dir, cfg.train.keep_checkpoints).drop_after(trainer.iteration)
+    else:
+        if run_dir.exists():
+            shutil.rmtree(run_dir)
+        run_dir.mkdir(parents=True)
+    atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+    return _loop(trainer, run_dir, resumed=state is not None, progress=progress, tensorboard=tensorboard)
+
+
+def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensorboard: bool) -> RunResult:
+    cfg = trainer.cfg
+    ckpts = CheckpointDir(run_dir, cfg.train.keep_checkpoints)
+    logger = MetricsLogger(run_dir, resume_iteration=trainer.iteration if resumed else None, tensorboard=tensorboard)
+    bar = _progress_bar(cfg, trainer.iteration) if progress else None
+    snapshot = copy.deepcopy(trainer.state_dict())  # last completed iteration, saved on Ctrl-C or NaN
+    metrics: dict[str, float] = {}
+    previous_sigint = signal.getsignal(signal.SIGINT)
+    if previous_sigint is None or previous_sigint is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # e.g. started in the background
+    try:
+        while trainer.iteration < cfg.train.iterations:
+            metrics = trainer.run_iteration()
+            is_best = metrics["rollout/reward_mean"] > trainer.best_reward
+            if is_best:
+                trainer.best_reward = metrics["rollout/reward_mean"]
+            logger.log(trainer.iteration, metrics)
+            snapshot = copy.deepcopy(trainer.state_dict())
+            due = trainer.iteration % cfg.train.checkpoint_every == 0 or trainer.iteration == cfg.train.iterations
+            if due:
+                ckpts.save(snapshot, is_best=is_best)
+            elif is_best:
+                ckpts.save_best(snapshot)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(_postfix(metrics), refresh=False)
+    except KeyboardInterrupt:
+        ckpts.save(snapshot, is_best=False)
+        raise TrainingInterrupted(run_dir, snapshot["iteration"]) from None
+    except NonFiniteError as err:
+        path = ckpts.save(snapshot, is_best=False)
+        raise HetmarlError(f"{err} at iteration {trainer.iteration + 1}; the last good state is in {path}") from None
+    finally:
+        signal.signal(signal.SIGINT, previous_sigint if previous_sigint is not None else signal.SIG_DFL)
+        logger.close()
+        if bar is not None:
+            bar.close()
+    if not metrics:  # resumed a run that had already finished
+        state = load_checkpoint(ckpts.latest())
+        return RunResult(run_dir, state["iteration"], state["frames"], {})
+    return RunResult(run_dir, trainer.iteration, trainer.frames, metrics)
+
+
+def _progress_bar(cfg: Config, start: int):
+    from tqdm import tqdm
+
+    return tqdm(
+        total=cfg.train.iterations,
+        initial=start,
+        desc=f"{cfg.env.scenario}/{cfg.model.name}",
+        unit="it",
+        dynamic_ncols=True,
+    )
+
+
+def _postfix(m: dict[str, float]) -> str:
+    parts = [f"fps={m['time/fps']:.0f}", f"reward={m['rollout/reward_mean']:.3f}"]
+    if not math.isnan(m["rollout/success"]):
+        parts.append(f"success={m['rollout/success']:.2f}")
+    return " ".join(parts)
