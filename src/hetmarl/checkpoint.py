@@ -64,9 +64,7 @@ def load_checkpoint(path: str | Path) -> dict:
     if not isinstance(state, dict) or any(k not in state for k in REQUIRED_KEYS):
         raise HetmarlError(f"checkpoint {str(path)!r} is not a hetmarl checkpoint (missing keys)")
     if state["format_version"] != FORMAT_VERSION:
-        raise HetmarlError(
-            f"checkpoint {str(path)!r} has format {state['format_version']}, this hetmarl reads {FORMAT_VERSION}"
-        )
+        raise HetmarlError(f"checkpoint {str(path)!r} has format {state['format_version']}, this hetmarl reads {FORMAT_VERSION}")
     return state
 
 

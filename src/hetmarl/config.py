@@ -133,9 +133,7 @@ class Config:
         _choice("train.device", t.device, DEVICES)
         _choice("train.curriculum", t.curriculum, CURRICULA)
         if t.curriculum == "give_way_collision" and e.scenario != "give_way":
-            raise HetmarlError(
-                f"train.curriculum=give_way_collision needs scenario give_way, not {e.scenario!r}"
-            )
+            raise HetmarlError(f"train.curriculum=give_way_collision needs scenario give_way, not {e.scenario!r}")
         if not isinstance(e.kwargs, dict):
             raise HetmarlError(f"env.kwargs must be a mapping, got {e.kwargs!r}")
         if "obs_noise" in e.kwargs:
@@ -149,10 +147,7 @@ class Config:
         for key in ("pos_slice", "vel_slice"):
             value = getattr(e, key)
             if value is not None and not (
-                isinstance(value, (list, tuple))
-                and len(value) == 2
-                and all(isinstance(v, int) for v in value)
-                and 0 <= value[0] < value[1]
+                isinstance(value, (list, tuple)) and len(value) == 2 and all(isinstance(v, int) for v in value) and 0 <= value[0] < value[1]
             ):
                 raise HetmarlError(f"env.{key} must be [start, stop) with 0 <= start < stop, got {value!r}")
         for key in ("hidden", "encoder_layers", "message_layers"):
@@ -290,9 +285,7 @@ def set_key(cfg: Config, dotted: str, value: Any) -> None:
     section = sections[parts[0]]
     names = [f.name for f in dataclasses.fields(section)]
     if parts[1] not in names:
-        raise HetmarlError(
-            f"unknown config key {dotted!r}; {parts[0]} has: {', '.join(names)}"
-        )
+        raise HetmarlError(f"unknown config key {dotted!r}; {parts[0]} has: {', '.join(names)}")
     current = getattr(section, parts[1])
     setattr(section, parts[1], _coerce(dotted, value, current, section, parts[1]))
 
@@ -305,6 +298,11 @@ def _coerce(dotted: str, value: Any, current: Any, section: Any, name: str) -> A
             return None
         raise HetmarlError(f"{dotted} may not be null")
     if "float" in str(kind):
+        if isinstance(value, str):  # YAML 1.1 reads "3e-4" as a string
+            try:
+                value = float(value)
+            except ValueError:
+                raise HetmarlError(f"{dotted} must be a number, got {value!r}") from None
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise HetmarlError(f"{dotted} must be a number, got {value!r}")
         return float(value)

@@ -8,3 +8,7 @@ status 2; library callers catch it like any other exception.
 
 class HetmarlError(ValueError):
     """Bad input: the message names the bad value and what would be valid."""
+
+
+class NonFiniteError(HetmarlError):
+    """The policy, the loss or the gradients became NaN or infinite."""

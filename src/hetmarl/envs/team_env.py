@@ -68,9 +68,7 @@ def check_scenario(name: str, kwargs: dict) -> None:
     valid = scenario_kwarg_names(name)
     for key in kwargs:
         if key not in valid:
-            raise HetmarlError(
-                f"scenario {name} takes no kwarg {key!r}; it takes: {', '.join(valid) or 'none'}"
-            )
+            raise HetmarlError(f"scenario {name} takes no kwarg {key!r}; it takes: {', '.join(valid) or 'none'}")
 
 
 class TeamEnv:

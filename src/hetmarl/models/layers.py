@@ -37,8 +37,9 @@ class AgentLinear(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         # x: [..., A, in]. Fold the leading dims into a batch and do one bmm with agents first.
         lead = x.shape[:-2]
-        if self.shared:
-            return x @ self.weight[0] + self.bias[0]
+        if self.shared:  # one fused matmul + bias over every agent of every sample
+            y = torch.addmm(self.bias[0, 0], x.reshape(-1, self.in_features), self.weight[0])
+            return y.reshape(*x.shape[:-1], self.out_features)
         xa = x.reshape(-1, self.n_agents, self.in_features).transpose(0, 1)  # [A, B, in]
         y = torch.baddbmm(self.bias, xa, self.weight)  # [A, B, out]
         return y.transpose(0, 1).reshape(*lead, self.n_agents, self.out_features)

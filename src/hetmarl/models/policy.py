@@ -69,11 +69,7 @@ class ActorCritic(nn.Module):
         self.register_buffer("agent_index", torch.eye(n_agents), persistent=False)
         enc_in = len(keep) + (n_agents if self.family.index else 0)
         self.encoder = AgentMLP(groups, n_agents, enc_in, h, h, cfg.encoder_layers, act)
-        self.gnn = (
-            MessagePassing(groups, n_agents, h, cfg.message_layers, act, cfg.aggregation, comm_range)
-            if self.family.comm
-            else None
-        )
+        self.gnn = MessagePassing(groups, n_agents, h, cfg.message_layers, act, cfg.aggregation, comm_range) if self.family.comm else None
         self.policy_head = AgentMLP(groups, n_agents, h, h, 2 * act_dim, cfg.head_layers + 1, act, activate_last=False, last_gain=0.01)
         with torch.no_grad():
             self.policy_head[-1].bias[..., act_dim:] = LOG_STD_INIT

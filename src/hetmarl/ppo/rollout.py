@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import torch
 
+from hetmarl.errors import NonFiniteError
 from hetmarl.ppo import distributions as D
 
 
@@ -58,6 +59,8 @@ def collect(env, model, steps: int, generator: torch.Generator | None, determini
     finished_returns, finished_success, finished_extras = [], [], []
     for t in range(steps):
         mean, log_std, value = model(obs)
+        if not torch.isfinite(mean).all():  # VMAS would fail on a NaN action with a bare assert
+            raise NonFiniteError("training produced a non-finite policy output")
         action = mean if deterministic else D.sample(mean, log_std, generator)
         next_obs, reward, terminated, success, extras = env.step(action)
         for key, x in zip(buf, (obs, action, D.log_prob(action, mean, log_std), mean, log_std, value, reward, terminated)):

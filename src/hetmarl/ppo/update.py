@@ -13,14 +13,10 @@ from dataclasses import dataclass
 import torch
 
 from hetmarl.config import PPOConfig
-from hetmarl.errors import HetmarlError
+from hetmarl.errors import NonFiniteError
 from hetmarl.ppo import distributions as D
 from hetmarl.ppo.gae import gae
 from hetmarl.ppo.rollout import Rollout
-
-
-class NonFiniteError(HetmarlError):
-    """The loss or the gradients became NaN/inf."""
 
 
 @dataclass
@@ -44,14 +40,20 @@ class Batch:
 
 def make_batch(rollout: Rollout, cfg: PPOConfig) -> Batch:
     adv, returns = gae(
-        rollout.rewards, rollout.values, rollout.next_values, rollout.terminated, rollout.episode_end,
-        cfg.gamma, cfg.gae_lambda,
+        rollout.rewards,
+        rollout.values,
+        rollout.next_values,
+        rollout.terminated,
+        rollout.episode_end,
+        cfg.gamma,
+        cfg.gae_lambda,
     )
     flat = lambda x: x.flatten(0, 1)  # noqa: E731  [T, E, ...] -> [N, ...]
     adv = flat(adv)
     adv = (adv - adv.mean(0)) / (adv.std(0) + 1e-8)  # per agent
-    return Batch(flat(rollout.obs), flat(rollout.actions), flat(rollout.log_probs), flat(rollout.means),
-                 flat(rollout.log_stds), adv, flat(returns))
+    return Batch(
+        flat(rollout.obs), flat(rollout.actions), flat(rollout.log_probs), flat(rollout.means), flat(rollout.log_stds), adv, flat(returns)
+    )
 
 
 def ppo_loss(model, mb: Batch, cfg: PPOConfig, kl_coeff: float):
@@ -86,8 +88,7 @@ def update(model, optimizer, batch: Batch, cfg: PPOConfig, kl_coeff: float, gene
             stats["grad_norm"] = torch.nn.utils.clip_grad_norm_(model.parameters(), max_norm)
             if not (torch.isfinite(loss) and torch.isfinite(stats["grad_norm"])):
                 raise NonFiniteError(
-                    f"training produced a non-finite loss ({loss.item():.3g}) or gradient; "
-                    "try a lower ppo.lr or ppo.max_grad_norm"
+                    f"training produced a non-finite loss ({loss.item():.3g}) or gradient; try a lower ppo.lr or ppo.max_grad_norm"
                 )
             optimizer.step()
             for k, v in stats.items():

@@ -1,0 +1,26 @@
+# Two commands do all the set-up (see README):
+#   make train   create .venv, install hetmarl (CPU PyTorch), train give_way with HetGPPO
+#   make test    create .venv, install hetmarl + test tools, run ruff and the test suite
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+
+$(BIN)/hetmarl: pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e ".[test]"
+	touch $@
+
+.PHONY: install train test bench
+install: $(BIN)/hetmarl
+
+train: install
+	$(BIN)/hetmarl train give_way --model hetgppo
+
+test: install
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/pytest -q
+
+bench: install
+	$(BIN)/python benchmarks/bench_speed.py
+	$(BIN)/python benchmarks/bench_learning.py

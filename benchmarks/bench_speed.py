@@ -1,0 +1,92 @@
+"""Speed figures for give_way: raw simulator vs our collection, and paper-preset iterations.
+
+    python benchmarks/bench_speed.py [--repeats 3] [--iterations 3] [--models gppo hetgppo]
+
+Prints, at the paper preset's number of environments (60 000 steps / 500 = 120 envs):
+  - raw VMAS env-steps/s (random actions, no policy)
+  - the trainer's collection frames/s (policy forward + sampling + storage) and its ratio to raw
+  - wall time of one paper-preset iteration, split into collection and update, per model
+Medians over repeats; raw and collection are measured alternately in one process so that the
+ratio is side by side. Threads: 1 (the trainer's default).
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import time
+
+import torch
+
+from hetmarl.config import resolve_config
+from hetmarl.envs import TeamEnv
+from hetmarl.models import build_model
+from hetmarl.ppo import collect
+from hetmarl.train import Trainer, num_envs_for
+
+
+def raw_steps_per_s(env: TeamEnv, steps: int) -> float:
+    """VMAS alone: random in-range actions straight into the simulator."""
+    vmas_env = env.env
+    vmas_env.reset()
+    actions = [torch.rand(env.num_envs, env.act_sizes[i]) * 2 * env.u_range[i, 0] - env.u_range[i, 0] for i in range(env.n_agents)]
+    t = time.perf_counter()
+    for _ in range(steps):
+        vmas_env.step(actions)
+    return steps * env.num_envs / (time.perf_counter() - t)
+
+
+def collect_frames_per_s(env: TeamEnv, model, steps: int) -> float:
+    g = torch.Generator().manual_seed(0)
+    t = time.perf_counter()
+    collect(env, model, steps, g)
+    return steps * env.num_envs / (time.perf_counter() - t)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--iterations", type=int, default=3, help="paper iterations timed per model")
+    ap.add_argument("--models", nargs="+", default=["gppo", "hetgppo"])
+    ap.add_argument("--steps", type=int, default=200, help="steps per raw/collection measurement")
+    ap.add_argument("--hidden", type=int, default=None, help="model width (default: the config default)")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    print(f"machine: {platform.processor() or platform.machine()}, {torch.get_num_threads()} torch thread(s), torch {torch.__version__}")
+
+    extra = [f"model.hidden={args.hidden}"] if args.hidden else []
+    cfg = resolve_config("give_way", "paper", overrides=extra)
+    n_envs = num_envs_for(cfg)
+    env = TeamEnv(cfg.env, n_envs)
+    print(f"give_way, {n_envs} envs (paper preset: {cfg.ppo.batch_size} steps per iteration)")
+    for name in args.models:
+        cfg.model.name = name
+        model = build_model(cfg.model, env).eval()
+        raw, col = [], []
+        for _ in range(args.repeats):
+            raw.append(raw_steps_per_s(env, args.steps))
+            col.append(collect_frames_per_s(env, model, args.steps))
+        r, c = statistics.median(raw), statistics.median(col)
+        print(f"  {name:8s} raw VMAS {r:8.0f} steps/s | collection {c:8.0f} frames/s | ratio {c / r:.2f}")
+
+    print(
+        f"paper-preset iteration (batch {cfg.ppo.batch_size}, minibatch {cfg.ppo.minibatch_size}, "
+        f"{cfg.ppo.epochs} epochs, hidden {cfg.model.hidden}), median of {args.iterations}:"
+    )
+    per_model = {}
+    for name in args.models:
+        trainer = Trainer(resolve_config("give_way", "paper", overrides=[f"model.name={name}", *extra]))
+        times = []
+        for _ in range(args.iterations):
+            m = trainer.run_iteration()
+            times.append((m["time/collect_s"] + m["time/update_s"], m["time/collect_s"], m["time/update_s"]))
+        total, col, upd = (statistics.median(x) for x in zip(*times))
+        per_model[name] = total
+        print(f"  {name:8s} {total:6.1f} s  (collection {col:5.1f} s, update {upd:5.1f} s)")
+    if "gppo" in per_model and "hetgppo" in per_model:
+        print(f"  hetgppo / gppo = {per_model['hetgppo'] / per_model['gppo']:.2f}")
+
+
+if __name__ == "__main__":
+    main()

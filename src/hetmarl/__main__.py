@@ -1,0 +1,5 @@
+import sys
+
+from hetmarl.cli import main
+
+sys.exit(main())

@@ -1,0 +1,77 @@
+"""Evaluation of a trained run: rollouts of its checkpoint, optionally under deployment noise.
+
+Reads only what a run wrote (config.yaml and a checkpoint); never trains.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import torch
+import yaml
+
+from hetmarl.checkpoint import load_checkpoint, resolve_checkpoint
+from hetmarl.config import Config, config_from_dict
+from hetmarl.envs import EnvSignature, TeamEnv
+from hetmarl.errors import HetmarlError
+from hetmarl.models import build_model
+from hetmarl.ppo import collect
+
+EVAL_SEED = 12345  # evaluation episodes differ from every training iteration's
+
+
+def load_run(run_dir: str | Path, checkpoint: str = "last") -> tuple[Config, dict, Path]:
+    run_dir = Path(run_dir)
+    if not (run_dir / "config.yaml").is_file():
+        raise HetmarlError(f"{str(run_dir)!r} is not a run directory (no config.yaml)")
+    cfg = config_from_dict(yaml.safe_load((run_dir / "config.yaml").read_text()))
+    path = resolve_checkpoint(run_dir, checkpoint)
+    return cfg, load_checkpoint(path), path
+
+
+def policy_for(cfg: Config, state: dict, env: TeamEnv) -> torch.nn.Module:
+    """The checkpoint's model, after checking it fits ``env``."""
+    EnvSignature(**state["signature"]).check(env.signature, "the checkpoint")
+    model = build_model(cfg.model, env).to(env.device)
+    model.load_state_dict(state["model"])
+    return model.eval()
+
+
+def evaluate(
+    run_dir: str | Path,
+    episodes: int = 100,
+    obs_noise: float = 0.0,
+    deterministic: bool = True,
+    checkpoint: str = "last",
+    seed: int = EVAL_SEED,
+    device: str = "cpu",
+) -> dict:
+    """Mean and std of the per-agent episode return and the success rate over ``episodes``."""
+    if episodes < 1:
+        raise HetmarlError(f"--episodes {episodes} is out of range; it must be >= 1")
+    if not (obs_noise >= 0 and math.isfinite(obs_noise)):
+        raise HetmarlError(f"--obs-noise {obs_noise} is out of range; it must be a number >= 0")
+    cfg, state, path = load_run(run_dir, checkpoint)
+    env_cfg = dataclasses.replace(cfg.env, obs_noise=obs_noise)
+    torch.set_num_threads(cfg.train.threads)
+    env = TeamEnv(env_cfg, num_envs=episodes, device=device, seed=seed)
+    model = policy_for(cfg, state, env)
+    env.seed(seed)
+    generator = torch.Generator(device=env.device).manual_seed(seed)
+    _, stats = collect(env, model, cfg.env.max_steps, generator, deterministic=deterministic)
+    returns = stats.returns.mean(-1)
+    return {
+        "run": str(run_dir),
+        "checkpoint": path.name,
+        "iteration": int(state["iteration"]),
+        "scenario": cfg.env.scenario,
+        "model": cfg.model.name,
+        "episodes": int(len(returns)),
+        "obs_noise": obs_noise,
+        "deterministic": deterministic,
+        "reward_mean": float(returns.mean()),
+        "reward_std": float(returns.std()) if len(returns) > 1 else 0.0,
+        "success": float(stats.success.float().mean()) if stats.success is not None else None,
+    }

@@ -1,0 +1,66 @@
+"""The VMAS adapter: layout, noise in one place, success per environment."""
+
+import pytest
+import torch
+
+from hetmarl.config import resolve_config
+from hetmarl.envs import SCENARIOS, TeamEnv
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_paper_scenarios_build_with_declared_layout(name):
+    env = TeamEnv(resolve_config(name).env, num_envs=2)
+    obs = env.reset()
+    assert obs.shape == (2, env.n_agents, env.obs_dim)
+    raw = env.env.reset()
+    # The declared slices really are the agents' absolute position and velocity.
+    for i, agent in enumerate(env.agents):
+        torch.testing.assert_close(raw[i][:, env.pos_slice], agent.state.pos)
+        torch.testing.assert_close(raw[i][:, env.vel_slice], agent.state.vel)
+
+
+def test_observation_noise_is_uniform_and_bounded():
+    clean = TeamEnv(resolve_config("het_mass", overrides=["env.obs_noise=0"]).env, num_envs=64, seed=3)
+    noisy = TeamEnv(resolve_config("het_mass", overrides=["env.obs_noise=0.3"]).env, num_envs=64, seed=3)
+    clean.seed(3)  # VMAS keeps one RNG for the process: seed right before each reset
+    clean_obs = clean.reset()
+    noisy.seed(3)
+    diff = noisy.reset() - clean_obs
+    assert diff.abs().max() <= 0.3 + 1e-6
+    assert diff.abs().max() > 0.25  # really spread over the range
+    assert abs(diff.mean()) < 0.03
+    # Positions (the edge features) carry the noise too, as a robot's sensors would.
+    assert noisy.positions(diff).abs().max() > 0.2
+
+
+def test_actions_are_scaled_and_clamped_to_the_agent_range():
+    env = TeamEnv(resolve_config("give_way").env, num_envs=2)
+    assert torch.allclose(env.u_range, torch.full_like(env.u_range, 0.5))  # give_way v_range
+    env.reset()
+    env.step(torch.full((2, 2, 2), 5.0))  # far out of range: clamped, not an error
+
+
+def test_give_way_success_is_per_environment():
+    env = TeamEnv(resolve_config("give_way").env, num_envs=3)
+    env.reset()
+    # Put both agents of env 1 on their goals: only env 1 succeeds.
+    for agent in env.agents:
+        agent.set_pos(agent.goal.state.pos[1:2].clone(), batch_index=1)
+    _, _, terminated, success, extras = env.step(torch.zeros(3, 2, 2))
+    assert success.tolist() == [False, True, False]
+    assert set(extras) >= {"pos_rew"}
+    assert not terminated.any()
+
+
+def test_joint_passage_success_signal_exists():
+    env = TeamEnv(resolve_config("joint_passage_size").env, num_envs=2)
+    env.reset()
+    _, _, terminated, success, _ = env.step(torch.zeros(2, 2, env.act_dim))
+    assert success.shape == (2,) and success.dtype == torch.bool and not success.any()
+    assert not terminated.any()
+
+
+def test_scenario_params_for_curricula():
+    env = TeamEnv(resolve_config("give_way").env, num_envs=2)
+    env.set_scenario_param("passage_collision_penalty", -0.1)
+    assert env.scenario_param("passage_collision_penalty") == -0.1
