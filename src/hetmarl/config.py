@@ -62,6 +62,9 @@ class ModelConfig:
     """Activation function: tanh, relu, elu or silu."""
     aggregation: str = "sum"
     """How messages from the neighbourhood are combined: sum or mean."""
+    init_std: float = 1.0
+    """Initial action standard deviation, in units of each agent's action range. 1.0 explores
+    the whole range; with 0.5, HetGPPO on give_way stalled with one robot pinned in the recess."""
 
 
 @dataclass
@@ -153,6 +156,7 @@ class Config:
         for key in ("hidden", "encoder_layers", "message_layers"):
             _positive_int(f"model.{key}", getattr(m, key))
         _non_negative_int("model.head_layers", m.head_layers)
+        _in_open_unit("model.init_std", m.init_std, upper=math.inf)
         _positive_int("ppo.batch_size", p.batch_size)
         _positive_int("ppo.minibatch_size", p.minibatch_size)
         _positive_int("ppo.epochs", p.epochs)

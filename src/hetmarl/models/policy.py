@@ -24,7 +24,6 @@ from hetmarl.config import ModelConfig
 from hetmarl.models.gnn import MessagePassing
 from hetmarl.models.layers import AgentMLP
 
-LOG_STD_INIT = math.log(0.5)  # initial action std of 0.5 (in units of the action range)
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0
 
 
@@ -72,7 +71,7 @@ class ActorCritic(nn.Module):
         self.gnn = MessagePassing(groups, n_agents, h, cfg.message_layers, act, cfg.aggregation, comm_range) if self.family.comm else None
         self.policy_head = AgentMLP(groups, n_agents, h, h, 2 * act_dim, cfg.head_layers + 1, act, activate_last=False, last_gain=0.01)
         with torch.no_grad():
-            self.policy_head[-1].bias[..., act_dim:] = LOG_STD_INIT
+            self.policy_head[-1].bias[..., act_dim:] = math.log(cfg.init_std)
         if self.family.central_critic:
             # One critic reads the whole team's observation and values every agent.
             self.critic = AgentMLP(1, 1, n_agents * obs_dim, h, n_agents, cfg.head_layers + 1, act, activate_last=False, last_gain=1.0)
@@ -87,7 +86,11 @@ class ActorCritic(nn.Module):
         if self.gnn is not None:
             hidden = self.gnn(hidden, obs[..., self.pos_slice], obs[..., self.vel_slice])
         out = self.policy_head(hidden)
-        mean, log_std = out[..., : self.act_dim], out[..., self.act_dim :].clamp(LOG_STD_MIN, LOG_STD_MAX)
+        # The mean is squashed into the action range: an unbounded mean drifts past the clamp the
+        # environment applies, where exploration noise no longer changes the executed action and
+        # learning stalls (seen on give_way: an agent pinned against the recess wall).
+        mean = torch.tanh(out[..., : self.act_dim])
+        log_std = out[..., self.act_dim :].clamp(LOG_STD_MIN, LOG_STD_MAX)
         if self.family.central_critic:
             value = self.critic(obs.flatten(-2).unsqueeze(-2)).squeeze(-2)
         else:
