@@ -140,6 +140,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("scenarios", help="list scenarios with their paper defaults")
     s.set_defaults(func=_scenarios)
+
+    from hetmarl.cli_experiments import add_experiment_commands
+
+    add_experiment_commands(sub)
     return p
 
 

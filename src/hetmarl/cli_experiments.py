@@ -1,0 +1,10 @@
+"""Commands that study trained runs and orchestrate many of them (paper §6-§7).
+
+Each ``add_*`` function registers its sub-commands on the ``hetmarl`` parser.
+"""
+
+from __future__ import annotations
+
+
+def add_experiment_commands(sub) -> None:
+    """Register the analysis, sweep and reproduce commands (none yet)."""
