@@ -1,0 +1,52 @@
+"""End to end: a short real training improves the team, and the curriculum hook works."""
+
+import pytest
+
+from hetmarl.config import resolve_config
+from hetmarl.curriculum import GiveWayCollisionCurriculum
+from hetmarl.evaluate import evaluate
+from hetmarl.train import Trainer, train
+
+
+def test_het_mass_reward_measurably_improves(tmp_path):
+    cfg = resolve_config(
+        "het_mass",
+        "fast",
+        overrides=["model.name=hetgppo", "train.iterations=14", "train.checkpoint_every=1", "train.keep_checkpoints=100"],
+    )
+    result = train(cfg, out=tmp_path / "run", tensorboard=False)
+    ckpts = result.run_dir / "checkpoints"
+    # Same evaluation episodes (same seeds, so the same sampled masses) for both checkpoints.
+    before = [evaluate(result.run_dir, 50, checkpoint=str(ckpts / "iter_000001.pt"), seed=s)["reward_mean"] for s in (1, 2)]
+    after = [evaluate(result.run_dir, 50, checkpoint=str(ckpts / "iter_000014.pt"), seed=s)["reward_mean"] for s in (1, 2)]
+    assert sum(after) / 2 > sum(before) / 2 + 10.0, (before, after)
+    assert min(after) > 0  # positive return: some agent is pushing efficiently
+
+
+def test_give_way_curriculum_switches_on_and_survives_checkpoints():
+    cfg = resolve_config(
+        "give_way", "fast", overrides=["train.curriculum=give_way_collision", "ppo.batch_size=1000", "ppo.minibatch_size=500"]
+    )
+    trainer = Trainer(cfg)
+    (curriculum,) = [cb for cb in trainer.callbacks if isinstance(cb, GiveWayCollisionCurriculum)]
+    assert trainer.env.scenario_param("passage_collision_penalty") == 0
+    curriculum.on_iteration_end(trainer, 0, {"rollout/pos_rew": 5.0})  # not solved yet
+    curriculum.on_iteration_start(trainer, 1)
+    assert trainer.env.scenario_param("passage_collision_penalty") == 0
+    curriculum.on_iteration_end(trainer, 1, {"rollout/pos_rew": 8.5})  # solved: penalise recess collisions
+    curriculum.on_iteration_start(trainer, 2)
+    assert trainer.env.scenario_param("passage_collision_penalty") == pytest.approx(-0.1)
+    assert curriculum.metrics() == {"curriculum/passage_penalty_on": 1.0}
+
+    resumed = Trainer(cfg)
+    resumed.load_state_dict(trainer.state_dict())
+    resumed.callbacks[0].on_iteration_start(resumed, 3)
+    assert resumed.env.scenario_param("passage_collision_penalty") == pytest.approx(-0.1)
+
+
+def test_give_way_iteration_logs_positional_reward_and_success(tmp_path):
+    cfg = resolve_config("give_way", "fast", overrides=["ppo.batch_size=1000", "ppo.minibatch_size=500", "train.iterations=1"])
+    result = train(cfg, out=tmp_path / "run", tensorboard=False)
+    m = result.metrics
+    assert m["rollout/episodes"] == 2 and 0.0 <= m["rollout/success"] <= 1.0
+    assert "rollout/pos_rew" in m and "train/kl" in m and m["time/frames"] == 1000
