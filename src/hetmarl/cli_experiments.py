@@ -7,4 +7,7 @@ from __future__ import annotations
 
 
 def add_experiment_commands(sub) -> None:
-    """Register the analysis, sweep and reproduce commands (none yet)."""
+    """Register the analysis, sweep and reproduce commands."""
+    from hetmarl.cli_analysis import add_analysis_commands
+
+    add_analysis_commands(sub)
