@@ -88,9 +88,9 @@ def main() -> None:
             for seed in args.seeds:
                 at = run(scenario, model, seed, args.max_iterations)
                 if at is None:
-                    print(f"{scenario:9s} {model:8s} seed {seed}: not solved in {args.max_iterations} iterations")
+                    print(f"{scenario:9s} {model:8s} seed {seed}: not solved in {args.max_iterations} iterations", flush=True)
                 else:
-                    print(f"{scenario:9s} {model:8s} seed {seed}: solved at iteration {at[0]}, {at[1]:.0f} s")
+                    print(f"{scenario:9s} {model:8s} seed {seed}: solved at iteration {at[0]}, {at[1]:.0f} s", flush=True)
                     times.append(at[1])
             solved = f"median {statistics.median(times):.0f} s over {len(times)} solved" if times else "none solved"
             print(f"{scenario:9s} {model:8s} {solved} of {len(args.seeds)} seeds")

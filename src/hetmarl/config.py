@@ -38,6 +38,9 @@ class EnvConfig:
     obs_noise: float | None = None
     """Training observation noise: U(-sigma, sigma) added to every observation component.
     None: the scenario's default (0 for most)."""
+    vel_noise: float = 0.0
+    """Extra U(-sigma, sigma) noise on the velocity features only (noisy velocity estimates of a
+    real robot), on top of ``obs_noise``."""
     comm_range: float | None = None
     """Communication range: agents farther apart exchange no messages. None: unlimited."""
     pos_slice: list | None = None
@@ -147,6 +150,7 @@ class Config:
         _positive_int("env.max_steps", e.max_steps, allow_none=True)
         _non_negative("env.obs_noise", e.obs_noise, allow_none=True)
         _non_negative("env.comm_range", e.comm_range, allow_none=True)
+        _non_negative("env.vel_noise", e.vel_noise)
         for key in ("pos_slice", "vel_slice"):
             value = getattr(e, key)
             if value is not None and not (

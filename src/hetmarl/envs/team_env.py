@@ -88,6 +88,7 @@ class TeamEnv:
         self.num_envs = num_envs
         self.device = torch.device(device)
         self.obs_noise = float(cfg.obs_noise or 0.0)
+        self.vel_noise = float(cfg.vel_noise)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # VMAS warns about gym spaces; kwargs are checked above
             self.env = vmas.make_env(
@@ -179,6 +180,10 @@ class TeamEnv:
         if self.obs_noise > 0:
             noise = torch.rand(obs.shape, generator=self.noise_gen, device=self.device)
             obs = obs + (2 * noise - 1) * self.obs_noise
+        if self.vel_noise > 0:
+            vel = obs[..., self.vel_slice]
+            noise = torch.rand(vel.shape, generator=self.noise_gen, device=self.device)
+            obs[..., self.vel_slice] = vel + (2 * noise - 1) * self.vel_noise
         return obs
 
     @property

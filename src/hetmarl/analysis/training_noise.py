@@ -1,0 +1,71 @@
+"""Resilience to training noise (paper Fig. 7): success after training against training noise.
+
+The success of a run after training is the mean ``rollout/success`` of its last ``window``
+iterations (the training success rate, as the paper reports it), read from metrics.csv.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from pathlib import Path
+
+from hetmarl.errors import HetmarlError
+from hetmarl.evaluate import load_run
+from hetmarl.logger import read_metrics
+
+
+def final_success(run_dir: str | Path, window: int = 5) -> float:
+    rows = read_metrics(Path(run_dir) / "metrics.csv")
+    values = [r["rollout/success"] for r in rows[-window:] if not math.isnan(r["rollout/success"])]
+    if not values:
+        raise HetmarlError(f"run {str(run_dir)!r} has no success metric (its scenario defines none)")
+    return sum(values) / len(values)
+
+
+def success_by_noise(run_dirs: list[str | Path], window: int = 5) -> list[dict]:
+    """Rows (model, obs_noise, success_mean, success_std, runs), sorted by model and noise."""
+    groups: dict[tuple[str, float], list[float]] = {}
+    scenarios = set()
+    for run in run_dirs:
+        cfg, _, _ = load_run(run)
+        scenarios.add(cfg.env.scenario)
+        groups.setdefault((cfg.model.name, float(cfg.env.obs_noise or 0.0)), []).append(final_success(run, window))
+    if len(scenarios) > 1:
+        raise HetmarlError(f"runs of different scenarios cannot share one plot: {', '.join(sorted(scenarios))}")
+    return [
+        {
+            "model": model,
+            "obs_noise": noise,
+            "success_mean": statistics.fmean(v),
+            "success_std": statistics.pstdev(v) if len(v) > 1 else 0.0,
+            "runs": len(v),
+        }
+        for (model, noise), v in sorted(groups.items())
+    ]
+
+
+def plot_success_by_noise(rows: list[dict], out: str | Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hetmarl.checkpoint import atomic_write_bytes
+
+    fig, ax = plt.subplots(figsize=(5, 3.4))
+    for model in sorted({r["model"] for r in rows}):
+        pts = [r for r in rows if r["model"] == model]
+        x = [r["obs_noise"] for r in pts]
+        y = [r["success_mean"] for r in pts]
+        e = [r["success_std"] for r in pts]
+        ax.errorbar(x, y, yerr=e, marker="o", capsize=3, label=model)
+    ax.set_xlabel("training observation noise (uniform ±σ)")
+    ax.set_ylabel("success after training")
+    ax.set_ylim(-0.05, 1.05)
+    ax.legend()
+    fig.tight_layout()
+    out = Path(out)
+    atomic_write_bytes(out, lambda f: fig.savefig(f, format="png", dpi=90))
+    plt.close(fig)
+    return out
