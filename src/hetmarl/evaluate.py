@@ -39,6 +39,31 @@ def policy_for(cfg: Config, state: dict, env: TeamEnv) -> torch.nn.Module:
     return model.eval()
 
 
+def play(env_cfg, model_for, episodes: int, seed: int = EVAL_SEED, deterministic: bool = True, device: str = "cpu"):
+    """Play ``episodes`` seeded episodes; returns ``EpisodeStats`` of all of them.
+
+    ``model_for(env)`` builds the policy for the env. Episodes are spread over the scenario's
+    ``eval_rounds`` resets (seeds ``seed``, ``seed + 1``, ...) because some scenarios draw their
+    randomness once per reset for the whole batch.
+    """
+    from hetmarl.envs import spec_for
+    from hetmarl.ppo.rollout import EpisodeStats
+
+    rounds = max(1, min(spec_for(env_cfg.scenario).eval_rounds, episodes))
+    sizes = [episodes // rounds + (r < episodes % rounds) for r in range(rounds)]
+    env, model, parts = None, None, []
+    for r, size in enumerate(sizes):
+        if env is None or env.num_envs != size:
+            env = TeamEnv(env_cfg, num_envs=size, device=device, seed=seed)
+            model = model_for(env)
+        env.seed(seed + r)  # VMAS keeps one RNG for the process: seed right before the reset
+        generator = torch.Generator(device=env.device).manual_seed(seed + r)
+        parts.append(collect(env, model, env_cfg.max_steps, generator, deterministic=deterministic)[1])
+    success = None if parts[0].success is None else torch.cat([p.success for p in parts])
+    extras = {k: torch.cat([p.extras[k] for p in parts]) for k in parts[0].extras}
+    return EpisodeStats(torch.cat([p.returns for p in parts]), success, extras)
+
+
 def evaluate(
     run_dir: str | Path,
     episodes: int = 100,
@@ -56,11 +81,7 @@ def evaluate(
     cfg, state, path = load_run(run_dir, checkpoint)
     env_cfg = dataclasses.replace(cfg.env, obs_noise=obs_noise)
     torch.set_num_threads(cfg.train.threads)
-    env = TeamEnv(env_cfg, num_envs=episodes, device=device, seed=seed)
-    model = policy_for(cfg, state, env)
-    env.seed(seed)
-    generator = torch.Generator(device=env.device).manual_seed(seed)
-    _, stats = collect(env, model, cfg.env.max_steps, generator, deterministic=deterministic)
+    stats = play(env_cfg, lambda env: policy_for(cfg, state, env), episodes, seed, deterministic, device)
     returns = stats.returns.mean(-1)
     return {
         "run": str(run_dir),

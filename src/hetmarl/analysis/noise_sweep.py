@@ -26,10 +26,8 @@ from tqdm import tqdm
 
 from hetmarl.checkpoint import atomic_write_text
 from hetmarl.config import EnvConfig
-from hetmarl.envs import TeamEnv
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import EVAL_SEED, evaluate, load_run
-from hetmarl.ppo import collect
 
 COLUMNS = ("run", "model", "scenario", "noise", "reward_mean", "reward_std", "success", "normalised_mean", "normalised_std", "episodes")
 
@@ -91,10 +89,11 @@ def random_team_reward(env_cfg: EnvConfig, episodes: int, seed: int = EVAL_SEED,
     """(mean, std) per-agent episode return of a random team on the episodes ``evaluate`` plays."""
     # Seeded exactly like evaluate(): the same initial states. Noise is irrelevant to a team
     # that ignores its observations, so it is off.
-    env = TeamEnv(dataclasses.replace(env_cfg, obs_noise=0.0), num_envs=episodes, device=device, seed=seed)
-    env.seed(seed)
-    generator = torch.Generator(device=env.device).manual_seed(seed)
-    _, stats = collect(env, RandomTeam(env.act_dim, generator), env_cfg.max_steps, None, deterministic=True)
+    from hetmarl.evaluate import play
+
+    generator = torch.Generator(device=device).manual_seed(seed)
+    quiet = dataclasses.replace(env_cfg, obs_noise=0.0)
+    stats = play(quiet, lambda env: RandomTeam(env.act_dim, generator), episodes, seed, True, device)
     returns = stats.returns.mean(-1)
     return float(returns.mean()), float(returns.std()) if len(returns) > 1 else 0.0
 

@@ -31,6 +31,10 @@ class ScenarioSpec:
     """Success signal: 'goal_reached' (scenario attribute), 'passed' (info key) or None."""
     episode_metrics: tuple[str, ...] = ()
     """Per-step info entries summed over each episode and logged as ``rollout/<name>``."""
+    eval_rounds: int = 1
+    """Seeded resets an evaluation spreads its episodes over. Some scenarios draw randomness once
+    per reset for the whole batch (het_mass its masses, give_way its spawn noise); several
+    resets let an evaluation see several draws."""
     fast: dict[str, Any] = field(default_factory=dict)
     """Overrides of the ``fast`` preset for this scenario (tuned for wall-clock)."""
 
@@ -42,6 +46,7 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             name="het_mass",
             paper="Scenario A (Fig. 3): two masses on a line, the light one should push",
             max_steps=200,
+            eval_rounds=10,
             fast={"ppo.batch_size": 12_000, "ppo.minibatch_size": 4_000, "ppo.epochs": 8, "train.iterations": 40},
         ),
         ScenarioSpec(
@@ -52,6 +57,7 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             kwargs={"final_reward": 0.005, "mirror_passage": False},
             obs_noise=0.05,
             success="goal_reached",
+            eval_rounds=10,
             episode_metrics=("pos_rew", "final_rew", "agent_collision_rew", "obstacle_collision_rew"),
             fast={"train.iterations": 80},
         ),
