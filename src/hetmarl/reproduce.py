@@ -27,8 +27,8 @@ from hetmarl.errors import HetmarlError
 SCALES = ("smoke", "quick", "paper")
 
 # Training per scale: preset, extra overrides, seeds, iterations per scenario.
-SMOKE_SET = {"ppo.minibatch_size": 200, "ppo.epochs": 1, "train.checkpoint_every": 1}
-SMOKE_BATCH = {"het_mass": 400, "give_way": 1000, "joint_passage_size": 600, "joint_passage": 600}
+# Smoke: two iterations of two 50-step episodes, whatever the scenario.
+SMOKE_SET = {"env.max_steps": 50, "ppo.batch_size": 100, "ppo.minibatch_size": 50, "ppo.epochs": 1, "train.iterations": 2}
 ITERATIONS = {
     "quick": {"het_mass": 40, "give_way": 60, "joint_passage_size": 100, "joint_passage": 60},
     "paper": {"het_mass": 300, "give_way": 400, "joint_passage_size": 800, "joint_passage": 1000},
@@ -42,6 +42,7 @@ TRAINING_NOISE = {"smoke": [0.0, 0.2], "quick": [0.0, 0.2], "paper": [0.0, 0.05,
 NOISE_LEVELS = {"smoke": (0.0, 2.0, 3), "quick": (0.0, 2.0, 11), "paper": (0.0, 2.0, 50)}
 EPISODES = {"smoke": 4, "quick": 50, "paper": 100}
 DEPLOY_RUNS = {"smoke": 2, "quick": 10, "paper": 10}
+DEPLOY_SECONDS = {"smoke": 3.0, "quick": 60.0, "paper": 60.0}
 
 
 @dataclass
@@ -77,7 +78,7 @@ class Context:
         preset = "paper" if self.scale == "paper" else "fast"
         overrides: dict = {}
         if self.scale == "smoke":
-            overrides = {**SMOKE_SET, "ppo.batch_size": SMOKE_BATCH[scenario], "train.iterations": 2}
+            overrides = dict(SMOKE_SET)
         else:
             overrides = {"train.iterations": ITERATIONS[self.scale][scenario]}
         grid = {"model.name": models, **(extra_grid or {})}
@@ -305,8 +306,11 @@ def fig8_deployment(ctx: Context) -> None:
 
     runs = runs_by_model(ctx.train("give_way", ["gppo", "hetgppo"]))
     n = DEPLOY_RUNS[ctx.scale]
-    deployments = [deploy(runs[m][0], c, runs=n, checkpoint="best") for c in (IDEAL, REAL_LIKE) for m in ("gppo", "hetgppo")]
-    plot_deployments(deployments, ctx.out / "deployment.png")
+    seconds = DEPLOY_SECONDS[ctx.scale]
+    deployments = [
+        deploy(runs[m][0], c, runs=n, seconds=seconds, checkpoint="best") for c in (IDEAL, REAL_LIKE) for m in ("gppo", "hetgppo")
+    ]
+    plot_deployments(deployments, ctx.out / "deployment.png", seconds)
     ctx.figures.append(("Task completion over time, ideal vs real-like (delay 2 steps, velocity noise ±0.15)", "deployment.png"))
     done = {(d.model, d.conditions.name): d.completed_within(60.0) for d in deployments}
     fast = {(d.model, d.conditions.name): d.completed_within(15.0) for d in deployments}
@@ -403,7 +407,7 @@ def write_report(ctx: Context, wall: float) -> Path:
         "## How the runs were trained",
         "",
         f"Scale `{ctx.scale}`: preset `{'paper' if ctx.scale == 'paper' else 'fast'}`; iterations per scenario "
-        f"{ITERATIONS.get(ctx.scale, {'all': 2})}; seeds {SEEDS[ctx.scale]}. The training runs are in `../runs/` "
+        f"{ITERATIONS.get(ctx.scale, {'all': SMOKE_SET['train.iterations']})}; seeds {SEEDS[ctx.scale]}. The training runs are in `../runs/` "
         "(config.yaml, metrics.csv and checkpoints of each).",
         "",
     ]
