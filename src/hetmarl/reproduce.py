@@ -407,7 +407,8 @@ def write_report(ctx: Context, wall: float) -> Path:
         "## How the runs were trained",
         "",
         f"Scale `{ctx.scale}`: preset `{'paper' if ctx.scale == 'paper' else 'fast'}`; iterations per scenario "
-        f"{ITERATIONS.get(ctx.scale, {'all': SMOKE_SET['train.iterations']})}; seeds {SEEDS[ctx.scale]}. The training runs are in `../runs/` "
+        f"{ITERATIONS.get(ctx.scale, {'all': SMOKE_SET['train.iterations']})}; seeds {SEEDS[ctx.scale]}. "
+        "The training runs are in `../runs/` "
         "(config.yaml, metrics.csv and checkpoints of each).",
         "",
     ]
