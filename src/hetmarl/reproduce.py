@@ -39,7 +39,7 @@ SEEDS = {
     "paper": {"het_mass": [0], "give_way": list(range(10)), "joint_passage_size": list(range(4)), "joint_passage": list(range(5))},
 }
 TRAINING_NOISE = {"smoke": [0.0, 0.2], "quick": [0.0, 0.2], "paper": [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3]}
-NOISE_LEVELS = {"smoke": (0.0, 2.0, 3), "quick": (0.0, 2.0, 11), "paper": (0.0, 2.0, 50)}
+NOISE_LEVELS = {"smoke": (0.0, 2.0, 3), "quick": (0.0, 2.0, 9), "paper": (0.0, 2.0, 50)}
 EPISODES = {"smoke": 4, "quick": 50, "paper": 100}
 DEPLOY_RUNS = {"smoke": 2, "quick": 10, "paper": 10}
 DEPLOY_SECONDS = {"smoke": 3.0, "quick": 60.0, "paper": 60.0}
@@ -217,6 +217,8 @@ def fig5_noise(ctx: Context) -> None:
     high = [s for s in levels if s >= 1.0]
     for scenario, label in (("het_mass", "Scenario A"), ("give_way", "Scenario B")):
         runs = ctx.train(scenario, ["gppo", "hetgppo"])
+        if ctx.scale != "paper":  # one run per model: evaluations dominate the wall time here
+            runs = [ds[0] for ds in runs_by_model(runs).values()]
         sweep = noise_sweep(runs, levels, EPISODES[ctx.scale])
         plot_noise_sweep(sweep, ctx.out / f"noise_{scenario}.png")
         write_csv(sweep, ctx.out / f"noise_{scenario}.csv")

@@ -57,7 +57,7 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             kwargs={"final_reward": 0.005, "mirror_passage": False},
             obs_noise=0.05,
             success="goal_reached",
-            eval_rounds=10,
+            eval_rounds=4,
             episode_metrics=("pos_rew", "final_rew", "agent_collision_rew", "obstacle_collision_rew"),
             fast={"train.iterations": 80},
         ),
