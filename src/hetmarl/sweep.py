@@ -1,0 +1,398 @@
+"""Sweeps: a grid of trainings from one YAML file, on worker processes or Ray, resumable.
+
+    name: fig7-training-noise      # default output directory: runs/sweeps/NAME
+    scenario: joint_passage
+    preset: fast                   # fast | paper
+    set: {train.iterations: 100}   # base overrides, any config key (dotted, as for --set)
+    grid:                          # the cartesian product of these
+      model.name: [gppo, hetgppo]
+      env.obs_noise: [0.0, 0.1, 0.2]
+    seeds: [0, 1, 2]               # optional, default [0]
+
+Every run trains in ``OUT/<run_id>/``. A run is finished when its ``result.json`` exists (written
+atomically after training), so a rerun of the same sweep skips finished runs, resumes interrupted
+ones from their last checkpoint and starts the others afresh: a killed sweep loses at most the
+iterations since the last checkpoint of each run that was in flight.
+
+Everything is validated before anything runs: the file's keys, every grid point through
+``resolve_config`` and the scenario kwargs, and finished run directories against the sweep.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import itertools
+import json
+import math
+import re
+import sys
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from hetmarl.config import PRESETS, Config, config_from_dict, resolve_config, set_key
+from hetmarl.errors import HetmarlError
+
+SWEEP_KEYS = ("name", "scenario", "preset", "set", "grid", "seeds")
+RECORD_KEYS = ("runs",)
+"""Keys that ``run_sweep`` adds to ``OUT/sweep.yaml`` for the record; ignored when read back."""
+RESERVED = {
+    "train.seed": "list seeds under seeds:",
+    "env.scenario": "the sweep's scenario: applies to every run",
+    "preset": "the sweep's preset: applies to every run",
+}
+RESULT_FILE = "result.json"
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+_UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
+
+
+@dataclass
+class SweepSpec:
+    name: str
+    scenario: str
+    preset: str = "fast"
+    set: dict[str, Any] = field(default_factory=dict)
+    grid: dict[str, list] = field(default_factory=dict)
+    """Config key -> values, in file order; runs are their cartesian product (times seeds)."""
+    seeds: list[int] = field(default_factory=lambda: [0])
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "scenario": self.scenario,
+            "preset": self.preset,
+            "set": dict(self.set),
+            "grid": dict(self.grid),
+            "seeds": list(self.seeds),
+        }
+
+
+@dataclass
+class RunSpec:
+    run_id: str
+    """Stable and filesystem-safe, from the grid values and the seed: ``name=gppo,obs_noise=0.1,seed=0``."""
+    scenario: str
+    preset: str
+    overrides: dict[str, Any]
+    """The sweep's set, then the grid point, then train.seed: exactly what resolve_config gets."""
+    params: dict[str, Any]
+    """The grid point (config key -> value)."""
+    seed: int
+
+    def config(self) -> Config:
+        return resolve_config(self.scenario, self.preset, overrides=self.overrides)
+
+
+@dataclass
+class RunOutcome:
+    run: RunSpec
+    status: str
+    """done (trained now), skipped (finished by an earlier sweep) or failed."""
+    run_dir: Path
+    error: str | None = None
+    """One line, for failed runs."""
+    resumed: bool = False
+    """Continued from a checkpoint of an interrupted earlier attempt."""
+    iterations: int = 0
+    frames: int = 0
+    metrics: dict[str, float] = field(default_factory=dict)
+    """Metrics of the last iteration."""
+    wall_s: float = 0.0
+    """Time this sweep spent on the run (0 for skipped ones)."""
+    worker: str = ""
+    """host:pid of the process that trained it."""
+
+    @property
+    def run_id(self) -> str:
+        return self.run.run_id
+
+
+# --------------------------------------------------------------------------- the file
+def load_sweep(source: str | Path | dict) -> SweepSpec:
+    """Read and check a sweep file (or the same mapping); HetmarlError names the first bad value."""
+    if isinstance(source, dict):
+        data, where = dict(source), "sweep"
+    else:
+        path = Path(source)
+        where = f"sweep file {str(path)!r}"
+        if not path.is_file():
+            raise HetmarlError(f"{where} does not exist")
+        try:
+            data = yaml.safe_load(path.read_text())
+        except yaml.YAMLError as err:
+            raise HetmarlError(f"{where} is not valid YAML: {str(err).splitlines()[0]}") from None
+        if not isinstance(data, dict):
+            raise HetmarlError(f"{where} must hold a mapping with keys {', '.join(SWEEP_KEYS)}")
+    for key in data:
+        if key not in SWEEP_KEYS + RECORD_KEYS:
+            raise HetmarlError(f"{where}: unknown key {key!r}; valid keys: {', '.join(SWEEP_KEYS)}")
+    for key in ("name", "scenario"):
+        if not isinstance(data.get(key), str) or not data[key]:
+            raise HetmarlError(f"{where}: {key} must be a non-empty string, got {data.get(key)!r}")
+    if not _NAME.fullmatch(data["name"]):
+        raise HetmarlError(f"{where}: name {data['name']!r} must be a plain directory name (letters, digits, '.', '_', '-')")
+    preset = data.get("preset", "fast")
+    if preset not in PRESETS:
+        raise HetmarlError(f"{where}: preset {preset!r} is not valid; choose one of: {', '.join(PRESETS)}")
+    base = _mapping(where, "set", data.get("set"))
+    grid = _mapping(where, "grid", data.get("grid"))
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            raise HetmarlError(f"{where}: grid {key!r} must be a non-empty list of values, got {values!r}")
+        dupes = [v for i, v in enumerate(values) if v in values[:i]]
+        if dupes:
+            raise HetmarlError(f"{where}: grid {key!r} lists {dupes[0]!r} twice")
+        if key in base:
+            raise HetmarlError(f"{where}: {key!r} is both in set and in grid; keep it in one of them")
+    for section, keys in (("set", base), ("grid", grid)):
+        for key in keys:
+            _check_key(where, section, key, base[key] if section == "set" else grid[key][0])
+    seeds = data.get("seeds", [0])
+    if not isinstance(seeds, list) or not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
+        raise HetmarlError(f"{where}: seeds must be a non-empty list of integers >= 0 (e.g. [0, 1, 2]), got {seeds!r}")
+    if len(set(seeds)) != len(seeds):
+        raise HetmarlError(f"{where}: seeds {seeds!r} lists a seed twice")
+    return SweepSpec(data["name"], data["scenario"], preset, base, grid, list(seeds))
+
+
+def _mapping(where: str, key: str, value: Any) -> dict:
+    if value is None:
+        return {}
+    if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+        raise HetmarlError(f"{where}: {key} must map dotted config keys (e.g. ppo.lr) to values, got {value!r}")
+    return dict(value)
+
+
+def _check_key(where: str, section: str, key: str, value: Any) -> None:
+    if key in RESERVED:
+        raise HetmarlError(f"{where}: {section} may not set {key!r}: {RESERVED[key]}")
+    try:
+        set_key(Config(), key, value)  # a throwaway config: set_key names the valid keys
+    except HetmarlError as err:
+        raise HetmarlError(f"{where}: {section}: {err}") from None
+
+
+def expand(spec: SweepSpec) -> list[RunSpec]:
+    """Every run of the sweep, seeds outermost (a partial sweep covers the whole grid for seed 0 first).
+
+    Each run's config is resolved here, so a bad grid value fails before anything trains.
+    """
+    from hetmarl.envs import check_scenario  # late: imports VMAS
+
+    labels = _labels(list(spec.grid))
+    runs: dict[str, RunSpec] = {}
+    for seed in spec.seeds:
+        for values in itertools.product(*spec.grid.values()):
+            params = dict(zip(spec.grid, values))
+            parts = [f"{labels[k]}={_token(v)}" for k, v in params.items()] + [f"seed={seed}"]
+            run_id = _shorten(",".join(parts))
+            if run_id in runs:
+                raise HetmarlError(f"sweep {spec.name}: grid points {runs[run_id].params} and {params} give the same run id {run_id!r}")
+            runs[run_id] = RunSpec(run_id, spec.scenario, spec.preset, {**spec.set, **params, "train.seed": seed}, params, seed)
+    checked = set()
+    for run in runs.values():
+        try:
+            cfg = run.config()
+            kwargs_key = (cfg.env.scenario, tuple(sorted(cfg.env.kwargs)))
+            if kwargs_key not in checked:  # VMAS itself only warns about unknown kwargs
+                check_scenario(cfg.env.scenario, cfg.env.kwargs)
+                checked.add(kwargs_key)
+        except HetmarlError as err:
+            raise HetmarlError(f"sweep {spec.name}, run {run.run_id}: {err}") from None
+    return list(runs.values())
+
+
+def _labels(keys: list[str]) -> dict[str, str]:
+    """The last part of each key (model.name -> name), or the whole key where two would clash."""
+    short = [k.rsplit(".", 1)[-1] for k in keys]
+    return {k: _UNSAFE.sub("_", s if short.count(s) == 1 else k) for k, s in zip(keys, short)}
+
+
+def _token(value: Any) -> str:
+    text = value if isinstance(value, str) else json.dumps(value)
+    safe = _UNSAFE.sub("_", text)[:40]
+    # Changed or cut values get a digest of the original, so that two values never share a token.
+    return safe if safe == text else f"{safe}-{_digest(text)}"
+
+
+def _shorten(run_id: str, limit: int = 200) -> str:
+    return run_id if len(run_id) <= limit else f"{run_id[: limit - 9]}-{_digest(run_id)}"
+
+
+def _digest(text: str) -> str:
+    return hashlib.sha1(text.encode()).hexdigest()[:8]
+
+
+# --------------------------------------------------------------------------- run directories
+def default_out_dir(spec: SweepSpec) -> Path:
+    return Path("runs") / "sweeps" / spec.name
+
+
+def config_difference(run_dir: Path, cfg: Config) -> str | None:
+    """The first key where run_dir/config.yaml differs from cfg (None: same config)."""
+    path = run_dir / "config.yaml"
+    if not path.is_file():
+        return "it has no config.yaml"
+    try:
+        theirs = _flat(config_from_dict(yaml.safe_load(path.read_text())).to_dict())
+    except (HetmarlError, yaml.YAMLError, AttributeError, TypeError) as err:
+        return f"its config.yaml is unreadable ({str(err).splitlines()[0]})"
+    ours = _flat(cfg.to_dict())
+    for key in sorted(set(ours) | set(theirs)):
+        if ours.get(key) != theirs.get(key):
+            return f"{key} is {theirs.get(key)!r} there and {ours.get(key)!r} in the sweep"
+    return None
+
+
+def _flat(data: dict, prefix: str = "") -> dict:
+    flat = {}
+    for key, value in data.items():
+        if isinstance(value, dict) and value:
+            flat.update(_flat(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def finished_outcome(run: RunSpec, run_dir: Path) -> RunOutcome | None:
+    """A skipped outcome for a finished run; None if it has not finished.
+
+    A finished run with another config than the sweep's is refused: skipping it would report
+    results the sweep did not ask for, and overwriting it would destroy them.
+    """
+    path = run_dir / RESULT_FILE
+    if not path.is_file():
+        return None
+    diff = config_difference(run_dir, run.config())
+    try:
+        result = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        diff = diff or f"its {RESULT_FILE} is unreadable ({err})"
+        result = {}
+    if diff:
+        raise HetmarlError(f"{run_dir} holds a finished run unlike the sweep's: {diff}; give another --out or delete that directory")
+    metrics = {k: (math.nan if v is None else v) for k, v in result.get("metrics", {}).items()}
+    return RunOutcome(
+        run,
+        "skipped",
+        run_dir,
+        iterations=result.get("iterations", 0),
+        frames=result.get("frames", 0),
+        metrics=metrics,
+        worker=result.get("worker", ""),
+    )
+
+
+# --------------------------------------------------------------------------- running
+def run_sweep(
+    spec: SweepSpec | str | Path | dict,
+    out_dir: str | Path | None = None,
+    workers: int | None = None,
+    ray: str | None = None,
+    report: Callable[[RunOutcome], None] | None = None,
+) -> list[RunOutcome]:
+    """Train every unfinished run of the sweep; outcomes in expansion order.
+
+    ``workers``: parallel runs (default: the usable cores, at most the number of runs).
+    ``ray``: None for local worker processes; ``local`` (start Ray here), ``auto`` or an address
+    (join a cluster). ``report`` is called with each outcome as it arrives, skipped ones first.
+    """
+    spec = spec if isinstance(spec, SweepSpec) else load_sweep(spec)
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise HetmarlError(f"--workers {workers!r} is out of range; it must be an integer >= 1")
+    if ray is not None and (not isinstance(ray, str) or not ray):
+        raise HetmarlError(f"--ray {ray!r} is not valid; give local, auto or a cluster address (host:port)")
+    runs = expand(spec)
+    from hetmarl import sweep_backends  # late: it imports this module
+
+    if ray is not None:
+        sweep_backends.import_ray()  # a missing Ray fails before any file is written
+    out = Path(out_dir if out_dir is not None else default_out_dir(spec)).resolve()  # workers may not share our cwd
+    outcomes: dict[str, RunOutcome] = {}
+    for run in runs:
+        done = finished_outcome(run, out / run.run_id)
+        if done is not None:
+            outcomes[run.run_id] = done
+    out.mkdir(parents=True, exist_ok=True)
+    record = {**spec.to_dict(), "runs": [{"run_id": r.run_id, "params": r.params, "seed": r.seed} for r in runs]}
+    from hetmarl.checkpoint import atomic_write_text  # late: imports torch
+
+    atomic_write_text(out / "sweep.yaml", yaml.safe_dump(record, sort_keys=False))
+    report = report or (lambda outcome: None)
+    for outcome in outcomes.values():
+        report(outcome)
+    pending = [r for r in runs if r.run_id not in outcomes]
+    if pending:
+        stream = sweep_backends.run_local(pending, out, workers) if ray is None else sweep_backends.run_ray(pending, out, workers, ray)
+        for outcome in stream:
+            outcomes[outcome.run_id] = outcome
+            report(outcome)
+    ordered = [outcomes[r.run_id] for r in runs]
+    atomic_write_text(out / "summary.csv", summary_csv(spec, ordered))
+    return ordered
+
+
+SUMMARY_METRICS = ("rollout/reward_mean", "rollout/reward_std", "rollout/success", "time/elapsed_s")
+
+
+def summary_csv(spec: SweepSpec, outcomes: Iterable[RunOutcome]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    metric_columns = [m.split("/")[1] for m in SUMMARY_METRICS]
+    w.writerow(["run_id", "status", "seed", *spec.grid, "iterations", "frames", *metric_columns, "error", "run_dir"])
+    for o in outcomes:
+        metrics = ["" if math.isnan(o.metrics.get(m, math.nan)) else o.metrics[m] for m in SUMMARY_METRICS]
+        params = [json.dumps(v) if not isinstance(v, str) else v for v in o.run.params.values()]
+        w.writerow([o.run_id, o.status, o.run.seed, *params, o.iterations, o.frames, *metrics, o.error or "", o.run_dir])
+    return buf.getvalue()
+
+
+# --------------------------------------------------------------------------- command line
+def add_sweep_commands(sub) -> None:
+    p = sub.add_parser("sweep", help="train a grid of runs, resumably, on local worker processes or Ray")
+    p.add_argument("file", help="sweep YAML: name, scenario, preset, set, grid, seeds (see docs/sweeps.md)")
+    p.add_argument("--out", help="output directory (default runs/sweeps/NAME)")
+    p.add_argument("--workers", type=int, help="runs in parallel (default: usable cores)")
+    p.add_argument("--ray", metavar="local|auto|ADDRESS", help="run on Ray: start it here (local) or join a cluster")
+    p.set_defaults(func=_sweep)
+
+
+def _sweep(args) -> int:
+    spec = load_sweep(args.file)
+    runs = expand(spec)  # bad input fails here, before the first line of output
+    out = Path(args.out) if args.out else default_out_dir(spec)
+    start = time.monotonic()
+    seen: list[RunOutcome] = []
+    print(f"sweep {spec.name}: {len(runs)} runs in {out}", flush=True)
+
+    def report(o: RunOutcome) -> None:
+        seen.append(o)
+        print(f"[{len(seen)}] {describe(o)}", flush=True)
+
+    try:
+        outcomes = run_sweep(spec, out, args.workers, args.ray, report=report)
+    except KeyboardInterrupt:
+        print("hetmarl: sweep interrupted; runs in flight saved their last iteration; rerun the same command to continue", file=sys.stderr)
+        return 130
+    counts = {s: sum(o.status == s for o in outcomes) for s in ("done", "skipped", "failed")}
+    print(
+        f"sweep {spec.name}: {counts['done']} done, {counts['skipped']} skipped, {counts['failed']} failed "
+        f"of {len(outcomes)} runs in {time.monotonic() - start:.0f} s; summary: {out / 'summary.csv'}"
+    )
+    return 1 if counts["failed"] else 0
+
+
+def describe(o: RunOutcome) -> str:
+    if o.status == "failed":
+        return f"failed   {o.run_id}: {o.error}"
+    m = o.metrics
+    reward = f"reward {m['rollout/reward_mean']:.3f}" if "rollout/reward_mean" in m else "no metrics"
+    success = "" if math.isnan(m.get("rollout/success", math.nan)) else f"  success {m['rollout/success']:.2f}"
+    tail = "(finished earlier)" if o.status == "skipped" else f"{o.wall_s:.1f} s" + (" (resumed)" if o.resumed else "")
+    return f"{o.status:<8} {o.run_id}  {reward}{success}  {tail}"

@@ -1,0 +1,184 @@
+"""Where sweep runs execute: ``run_one`` (one run, in a worker) and the two backends that call it.
+
+``run_local`` uses a pool of spawned worker processes on this machine; ``run_ray`` sends each
+run as a Ray task (``num_cpus=1``) to a local Ray instance or a cluster. Both yield a
+``RunOutcome`` per run as it completes, and a failing run never stops the others.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import multiprocessing
+import os
+import signal
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+
+from hetmarl.errors import HetmarlError
+from hetmarl.sweep import RESULT_FILE, RunOutcome, RunSpec, config_difference, finished_outcome
+
+
+def usable_cores() -> int:
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def error_line(err: BaseException) -> str:
+    text = str(err).strip().splitlines()
+    if isinstance(err, HetmarlError):
+        return text[0] if text else type(err).__name__
+    return f"{type(err).__name__}: {text[0]}" if text else type(err).__name__
+
+
+# --------------------------------------------------------------------------- one run
+def run_one(run: RunSpec, out: str) -> RunOutcome:
+    """Train one run to completion in ``out/run_id``: resume it if it has a checkpoint, else start it.
+
+    Never raises for a bad run: the error comes back as a failed outcome.
+    """
+    run_dir = Path(out) / run.run_id
+    start = time.monotonic()
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+    resumed = False
+    try:
+        from hetmarl.checkpoint import CheckpointDir, atomic_write_text
+        from hetmarl.logger import read_metrics
+        from hetmarl.train import TrainingInterrupted, train
+
+        done = finished_outcome(run, run_dir)
+        if done is not None:  # finished by another sweep process meanwhile
+            return done
+        cfg = run.config()
+        # A checkpoint of another config (the sweep file changed) must not be continued.
+        resumed = CheckpointDir(run_dir, keep=1).latest() is not None and config_difference(run_dir, cfg) is None
+        try:
+            if resumed:
+                result = train(resume=run_dir, progress=False)
+            else:
+                result = train(cfg, out=run_dir, overwrite=True, progress=False)
+        except TrainingInterrupted as stop:
+            return _failed(run, run_dir, f"interrupted after iteration {stop.iteration}; rerun the sweep to continue", start, worker)
+        # A run resumed at its last iteration trains nothing more; its metrics are on disk.
+        metrics = result.metrics or read_metrics(run_dir / "metrics.csv")[-1]
+        metrics = {k: v for k, v in metrics.items() if k != "iteration"}
+        record = {
+            "run_id": run.run_id,
+            "scenario": run.scenario,
+            "preset": run.preset,
+            "params": run.params,
+            "seed": run.seed,
+            "overrides": run.overrides,
+            "iterations": result.iterations,
+            "frames": result.frames,
+            "metrics": {k: (None if math.isnan(v) else v) for k, v in metrics.items()},  # strict JSON has no NaN
+            "resumed": resumed,
+            "wall_s": time.monotonic() - start,
+            "worker": worker,
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        }
+        atomic_write_text(run_dir / RESULT_FILE, json.dumps(record, indent=2) + "\n")
+        return RunOutcome(run, "done", run_dir, None, resumed, result.iterations, result.frames, metrics, time.monotonic() - start, worker)
+    except Exception as err:  # noqa: BLE001 - any error of one run is reported, the sweep goes on
+        return _failed(run, run_dir, error_line(err), start, worker, resumed)
+
+
+def _failed(run: RunSpec, run_dir: Path, error: str, start: float, worker: str = "", resumed: bool = False) -> RunOutcome:
+    return RunOutcome(run, "failed", run_dir, error, resumed, wall_s=time.monotonic() - start, worker=worker)
+
+
+# --------------------------------------------------------------------------- local processes
+def _init_worker(parent_pid: int) -> None:
+    # Idle workers ignore Ctrl-C (no traceback per process); train() re-arms it while training,
+    # so a run in flight saves its last iteration and reports itself interrupted.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    # A worker orphaned by a killed sweep would keep writing into a run directory that the
+    # rerun is about to resume: exit as soon as the parent is gone.
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+def run_local(runs: list[RunSpec], out: Path, workers: int | None) -> Iterator[RunOutcome]:
+    n = max(1, min(workers or usable_cores(), len(runs)))
+    # spawn, not fork: a fresh interpreter per worker shares no torch threads or locks with us.
+    ctx = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(n, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(),))
+    # No more runs submitted than there are workers: the pool hands queued runs to its workers
+    # even after a Ctrl-C, which stops only the runs in flight.
+    queue, in_flight = list(runs), {}
+    try:
+        while queue or in_flight:
+            while queue and len(in_flight) < n:
+                run = queue.pop(0)
+                try:
+                    in_flight[pool.submit(run_one, run, str(out))] = run
+                except BrokenProcessPool as err:
+                    yield _worker_died(run, out, err)
+            if not in_flight:
+                continue
+            done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+            for future in done:
+                run = in_flight.pop(future)
+                try:
+                    yield future.result()
+                except Exception as err:  # BrokenProcessPool: a worker was killed (e.g. out of memory)
+                    yield _worker_died(run, out, err)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _worker_died(run: RunSpec, out: Path, err: BaseException) -> RunOutcome:
+    return RunOutcome(run, "failed", out / run.run_id, f"worker process died ({error_line(err)}); rerun the sweep to resume")
+
+
+# --------------------------------------------------------------------------- Ray
+def import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise HetmarlError("--ray needs Ray, which is not installed: pip install 'hetmarl[ray]'") from None
+    return ray
+
+
+def run_ray(runs: list[RunSpec], out: Path, workers: int | None, address: str) -> Iterator[RunOutcome]:
+    ray = import_ray()
+    started = not ray.is_initialized()
+    if started:
+        try:
+            if address == "local":
+                ray.init(num_cpus=workers or usable_cores(), include_dashboard=False, logging_level=logging.WARNING)
+            else:  # "auto" (the cluster this machine belongs to) or host:port / ray://host:port
+                ray.init(address=address, logging_level=logging.WARNING)
+        except (ConnectionError, ValueError, RuntimeError) as err:
+            raise HetmarlError(f"--ray {address}: cannot start or reach Ray ({error_line(err)})") from None
+    try:
+        task = ray.remote(num_cpus=1)(run_one)
+        # On a cluster, --workers caps the runs in flight; otherwise Ray schedules by free CPUs.
+        limit = workers or len(runs)
+        queue, in_flight = list(runs), {}
+        while queue or in_flight:
+            while queue and len(in_flight) < limit:
+                run = queue.pop(0)
+                in_flight[task.remote(run, str(out))] = run
+            ready, _ = ray.wait(list(in_flight), num_returns=1)
+            for ref in ready:
+                run = in_flight.pop(ref)
+                try:
+                    yield ray.get(ref)
+                except Exception as err:  # the task's worker or node died (Ray already retried it)
+                    yield RunOutcome(run, "failed", out / run.run_id, f"Ray task failed ({error_line(err)}); rerun the sweep to resume")
+    finally:
+        if started:
+            ray.shutdown()
