@@ -150,9 +150,9 @@ def load_sweep(source: str | Path | dict) -> SweepSpec:
             raise HetmarlError(f"{where}: grid {key!r} lists {dupes[0]!r} twice")
         if key in base:
             raise HetmarlError(f"{where}: {key!r} is both in set and in grid; keep it in one of them")
-    for section, keys in (("set", base), ("grid", grid)):
-        for key in keys:
-            _check_key(where, section, key, base[key] if section == "set" else grid[key][0])
+        _check_key(where, "grid", key, values[0])  # every value is checked by expand()
+    for key, value in base.items():
+        _check_key(where, "set", key, value)
     seeds = data.get("seeds", [0])
     if not isinstance(seeds, list) or not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
         raise HetmarlError(f"{where}: seeds must be a non-empty list of integers >= 0 (e.g. [0, 1, 2]), got {seeds!r}")
