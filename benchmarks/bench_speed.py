@@ -77,6 +77,7 @@ def main() -> None:
     per_model = {}
     for name in args.models:
         trainer = Trainer(resolve_config("give_way", "paper", overrides=[f"model.name={name}", *extra]))
+        print(f"  ({name}: update on {trainer.update_threads} thread(s))")
         times = []
         for _ in range(args.iterations):
             m = trainer.run_iteration()

@@ -12,7 +12,13 @@ def test_het_mass_reward_measurably_improves(tmp_path):
     cfg = resolve_config(
         "het_mass",
         "fast",
-        overrides=["model.name=hetgppo", "train.iterations=14", "train.checkpoint_every=1", "train.keep_checkpoints=100"],
+        overrides=[
+            "model.name=hetgppo",
+            "train.update_threads=1",
+            "train.iterations=14",
+            "train.checkpoint_every=1",
+            "train.keep_checkpoints=100",
+        ],
     )
     result = train(cfg, out=tmp_path / "run", tensorboard=False)
     ckpts = result.run_dir / "checkpoints"

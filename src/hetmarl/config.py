@@ -53,8 +53,9 @@ class EnvConfig:
 class ModelConfig:
     name: str = "hetgppo"
     """Model family: gppo, hetgppo, ippo, gppo-index, mappo (see ``hetmarl.models``)."""
-    hidden: int = 64
-    """Width of every hidden layer (the paper's runs used 128; 64 trains as well and is 3x cheaper)."""
+    hidden: int = 48
+    """Width of every hidden layer. The paper's runs used 128; 48 solves its scenarios on a laptop
+    and keeps a paper-preset iteration under 14 s on 2 cores (64: about 18 s)."""
     encoder_layers: int = 1
     """Layers of the observation encoder (observation -> z_i)."""
     message_layers: int = 1
@@ -107,7 +108,12 @@ class TrainConfig:
     device: str = "auto"
     """auto (cuda when present), cpu or cuda. Simulation and learning share the device."""
     threads: int = 1
-    """torch CPU threads. 1 is fastest for these small networks on a shared 2-core machine."""
+    """torch CPU threads while collecting (1 is fastest: simulator steps are many small ops)."""
+    update_threads: int | None = None
+    """torch CPU threads for the PPO update. None: every usable core, resolved when a run starts
+    and recorded in its config.yaml (the thread count changes floating-point summation order, so
+    a resumed run must keep it). Sweeps use 1 per run. Two trainings each using every core
+    oversubscribe the machine and run many times slower: give each 1 then."""
     checkpoint_every: int = 10
     """Write a checkpoint every N iterations (and always at the end)."""
     keep_checkpoints: int = 3
@@ -176,6 +182,7 @@ class Config:
         _positive_int("train.iterations", t.iterations)
         _non_negative_int("train.seed", t.seed)
         _positive_int("train.threads", t.threads)
+        _positive_int("train.update_threads", t.update_threads, allow_none=True)
         _positive_int("train.checkpoint_every", t.checkpoint_every)
         _positive_int("train.keep_checkpoints", t.keep_checkpoints)
         return self

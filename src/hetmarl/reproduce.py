@@ -219,7 +219,12 @@ def fig5_noise(ctx: Context) -> None:
         runs = ctx.train(scenario, ["gppo", "hetgppo"])
         if ctx.scale != "paper":  # one run per model: evaluations dominate the wall time here
             runs = [ds[0] for ds in runs_by_model(runs).values()]
-        sweep = noise_sweep(runs, levels, EPISODES[ctx.scale])
+        sweep = noise_sweep(runs, levels, EPISODES[ctx.scale], strict=False)
+        if not sweep.normalisable:
+            ctx.notes.append(
+                f"{scenario}: no run beat the random team without noise (best {sweep.r_best:.3f}, random "
+                f"{sweep.r_random:.3f}), so the normalised reward is undefined (NaN) at this scale."
+            )
         plot_noise_sweep(sweep, ctx.out / f"noise_{scenario}.png")
         write_csv(sweep, ctx.out / f"noise_{scenario}.csv")
         ctx.figures.append((f"{label} ({scenario}): normalised reward under deployment noise", f"noise_{scenario}.png"))

@@ -194,7 +194,10 @@ def expand(spec: SweepSpec) -> list[RunSpec]:
             run_id = _shorten(",".join(parts))
             if run_id in runs:
                 raise HetmarlError(f"sweep {spec.name}: grid points {runs[run_id].params} and {params} give the same run id {run_id!r}")
-            runs[run_id] = RunSpec(run_id, spec.scenario, spec.preset, {**spec.set, **params, "train.seed": seed}, params, seed)
+            # One core per run (a Ray task asks for one CPU, local workers are one per core): a
+            # multi-threaded update beside other runs oversubscribes the machine many times over.
+            overrides = {"train.update_threads": 1, **spec.set, **params, "train.seed": seed}
+            runs[run_id] = RunSpec(run_id, spec.scenario, spec.preset, overrides, params, seed)
     checked = set()
     for run in runs.values():
         try:

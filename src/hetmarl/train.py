@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import shutil
 import signal
 import time
@@ -60,6 +61,13 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def usable_cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def iteration_seed(seed: int, iteration: int) -> int:
     return (seed * 1_000_003 + iteration) % (2**31 - 1)
 
@@ -79,6 +87,7 @@ class Trainer:
         self.cfg = cfg
         torch.set_num_threads(cfg.train.threads)
         self.device = resolve_device(cfg.train.device)
+        self.update_threads = cfg.train.update_threads or usable_cores()
         self.env = TeamEnv(cfg.env, num_envs_for(cfg), self.device, seed=cfg.train.seed)
         torch.manual_seed(cfg.train.seed)
         self.model = build_model(cfg.model, self.env).to(self.device)
@@ -133,8 +142,13 @@ class Trainer:
         rollout, episodes = collect(self.env, self.model, cfg.env.max_steps, self.sampler)
         t1 = time.perf_counter()
         self.model.train()
-        batch = make_batch(rollout, cfg.ppo)
-        self.kl_coeff, stats = update(self.model, self.optimizer, batch, cfg.ppo, self.kl_coeff, self.shuffler)
+        # Big minibatch matmuls use every core well; the simulator's small ops do not.
+        torch.set_num_threads(self.update_threads)
+        try:
+            batch = make_batch(rollout, cfg.ppo)
+            self.kl_coeff, stats = update(self.model, self.optimizer, batch, cfg.ppo, self.kl_coeff, self.shuffler)
+        finally:
+            torch.set_num_threads(cfg.train.threads)
         t2 = time.perf_counter()
 
         self.iteration += 1
@@ -190,6 +204,9 @@ def train(
         if run_dir.exists() and any(run_dir.iterdir()) and not overwrite:
             raise HetmarlError(f"run directory {str(run_dir)!r} already exists; pass --resume to continue it or --overwrite")
         state = None
+        if cfg.train.update_threads is None:
+            cfg = copy.deepcopy(cfg)
+            cfg.train.update_threads = usable_cores()  # recorded, so a resume computes the same
     if iterations is not None:
         cfg.train.iterations = iterations
         cfg.validate()

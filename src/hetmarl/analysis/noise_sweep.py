@@ -108,6 +108,8 @@ class NoiseSweep:
     r_best: float
     best_run: str
     """The run whose noise-free reward defines 1."""
+    normalisable: bool = True
+    """False when no run beat the random team (only with ``strict=False``)."""
 
 
 def _check_same_env(run_dirs, configs) -> None:
@@ -129,8 +131,13 @@ def noise_sweep(
     seed: int = EVAL_SEED,
     device: str = "cpu",
     progress: bool = False,
+    strict: bool = True,
 ) -> NoiseSweep:
-    """Evaluate every run at every noise level and normalise (see the module docstring)."""
+    """Evaluate every run at every noise level and normalise (see the module docstring).
+
+    ``strict=False``: when no run beats the random team there is no scale to normalise on; the
+    normalised columns are then NaN (``NoiseSweep.normalisable`` is False) instead of an error.
+    """
     from hetmarl.analysis import common_scenario
 
     run_dirs = [str(d) for d in run_dirs]
@@ -152,7 +159,11 @@ def noise_sweep(
     best_run = max(run_dirs, key=lambda d: results[d, 0.0]["reward_mean"])
     r_best = results[best_run, 0.0]["reward_mean"]
     r_random, _ = random_team_reward(configs[0].env, episodes, seed, device)
-    span = _span(r_random, r_best)  # raises when the best run is no better than random
+    normalisable = r_best > r_random
+    if strict or normalisable:
+        span = _span(r_random, r_best)  # raises when the best run is no better than random
+    else:
+        span = math.nan
 
     rows = []
     for d, cfg in zip(run_dirs, configs):
@@ -167,12 +178,12 @@ def noise_sweep(
                     "reward_mean": r["reward_mean"],
                     "reward_std": r["reward_std"],
                     "success": r["success"],
-                    "normalised_mean": normalise(r["reward_mean"], r_random, r_best),
+                    "normalised_mean": normalise(r["reward_mean"], r_random, r_best) if normalisable else math.nan,
                     "normalised_std": r["reward_std"] / span,
                     "episodes": r["episodes"],
                 }
             )
-    return NoiseSweep(scenario, levels, rows, r_random, r_best, best_run)
+    return NoiseSweep(scenario, levels, rows, r_random, r_best, best_run, normalisable)
 
 
 def model_curves(sweep: NoiseSweep) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
