@@ -51,11 +51,14 @@ def main() -> None:
     ap.add_argument("--models", nargs="+", default=["gppo", "hetgppo"])
     ap.add_argument("--steps", type=int, default=200, help="steps per raw/collection measurement")
     ap.add_argument("--hidden", type=int, default=None, help="model width (default: the config default)")
+    ap.add_argument("--update-threads", type=int, default=None, help="threads of the update (default: every usable core)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     print(f"machine: {platform.processor() or platform.machine()}, {torch.get_num_threads()} torch thread(s), torch {torch.__version__}")
 
     extra = [f"model.hidden={args.hidden}"] if args.hidden else []
+    if args.update_threads:
+        extra.append(f"train.update_threads={args.update_threads}")
     cfg = resolve_config("give_way", "paper", overrides=extra)
     n_envs = num_envs_for(cfg)
     env = TeamEnv(cfg.env, n_envs)

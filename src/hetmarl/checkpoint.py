@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import tempfile
 from pathlib import Path
 
@@ -120,7 +119,3 @@ def resolve_checkpoint(run_dir: str | Path, which: str = "last") -> Path:
     if path is None or not path.is_file():
         raise HetmarlError(f"run directory {str(run_dir)!r} has no {which} checkpoint (checkpoints/ is empty)")
     return path
-
-
-def remove_tree(path: Path) -> None:
-    shutil.rmtree(path)

@@ -392,7 +392,7 @@ def write_report(ctx: Context, wall: float) -> Path:
         f"# {title} — `{ctx.scale}` scale",
         "",
         f"Command: `{command}`  ",
-        f"Machine: {platform.machine()} {platform.processor() or ''}, {_cores()} cores, torch {torch.__version__}, "
+        f"Machine: {_cpu_name()}, {_cores()} cores, torch {torch.__version__}, "
         f"Python {platform.python_version()}  ",
         f"Wall time: {wall / 60:.1f} min (training runs already present in the runs directory are reused, not retrained)",
         "",
@@ -422,6 +422,16 @@ def write_report(ctx: Context, wall: float) -> Path:
     path = ctx.out / "report.md"
     atomic_write_text(path, "\n".join(lines))
     return path
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return f"{line.split(':', 1)[1].strip()} ({platform.machine()})"
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def _cores() -> int:
