@@ -7,7 +7,6 @@ BIN := $(VENV)/bin
 
 $(BIN)/hetmarl: pyproject.toml
 	$(PY) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e ".[test]"
 	touch $@
 
