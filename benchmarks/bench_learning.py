@@ -60,8 +60,10 @@ def light_agent_only(obs):
     return action
 
 
-def run(scenario: str, model: str, seed: int, max_iterations: int, update_threads: int | None) -> tuple[int, float] | None:
-    overrides = [f"model.name={model}", f"train.seed={seed}", f"train.iterations={max_iterations}"]
+def run(
+    scenario: str, model: str, seed: int, max_iterations: int, update_threads: int | None, extra: list[str]
+) -> tuple[int, float] | None:
+    overrides = [f"model.name={model}", f"train.seed={seed}", f"train.iterations={max_iterations}", *extra]
     if update_threads:
         overrides.append(f"train.update_threads={update_threads}")
     cfg = resolve_config(scenario, "fast", overrides=overrides)
@@ -83,6 +85,7 @@ def main() -> None:
     ap.add_argument("--models", nargs="+", default=["hetgppo"])
     ap.add_argument("--scenarios", nargs="+", default=["give_way", "het_mass"])
     ap.add_argument("--max-iterations", type=int, default=150)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config overrides (e.g. to compare presets)")
     ap.add_argument("--update-threads", type=int, default=None, help="default: every usable core; give 1 when running two at once")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -90,7 +93,7 @@ def main() -> None:
         for model in args.models:
             times = []
             for seed in args.seeds:
-                at = run(scenario, model, seed, args.max_iterations, args.update_threads)
+                at = run(scenario, model, seed, args.max_iterations, args.update_threads, args.set)
                 if at is None:
                     print(f"{scenario:9s} {model:8s} seed {seed}: not solved in {args.max_iterations} iterations", flush=True)
                 else:
