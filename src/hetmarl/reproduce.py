@@ -66,6 +66,7 @@ class Context:
     figures: list[tuple[str, str]] = field(default_factory=list)
     claims: list[Claim] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    run_dirs: list[Path] = field(default_factory=list)
 
     @property
     def judged(self) -> bool:
@@ -92,7 +93,9 @@ class Context:
         failed = [o for o in outcomes if o.status == "failed"]
         if failed:
             raise HetmarlError(f"{len(failed)} training run(s) failed, e.g. {failed[0].run_dir}: {failed[0].error}")
-        return [Path(o.run_dir) for o in outcomes]
+        dirs = [Path(o.run_dir) for o in outcomes]
+        self.run_dirs += [d for d in dirs if d not in self.run_dirs]
+        return dirs
 
     def claim(self, claim: str, paper: str, measured: str, holds: bool, criterion: str) -> None:
         self.claims.append(Claim(claim, paper, measured, holds if self.judged else None, criterion))
@@ -267,7 +270,7 @@ def fig6_passage_size(ctx: Context) -> None:
     final = {m: _mean([final_success(d) for d in ds]) for m, ds in runs_by_model(runs).items()}
     best = {m: float(max(c.mean)) for m, c in curves.items()}
     ctx.claim(
-        "HetGPPO learns to cross (big robot through the big gap)",
+        "HetGPPO learns to cross the passage",
         "HetGPPO succeeds",
         f"hetgppo success over the last 5 iterations {final['hetgppo']:.2f} (best iteration {best['hetgppo']:.2f})",
         final["hetgppo"] >= 0.5,
@@ -279,6 +282,10 @@ def fig6_passage_size(ctx: Context) -> None:
         f"gppo success over the last 5 iterations {final['gppo']:.2f} (best iteration {best['gppo']:.2f})",
         best["gppo"] < 0.1,
         "GPPO's best iteration below 0.1",
+    )
+    ctx.notes.append(
+        "Success is VMAS's `passed` signal (both robots across the wall), per environment; which gap each "
+        "robot used is not measured here — render a run (`hetmarl render RUN --out x.gif`) to see it."
     )
 
 
@@ -324,7 +331,8 @@ def fig8_deployment(ctx: Context) -> None:
     ctx.claim(
         "In simulation both models complete every run within 15 s",
         "10/10 within 15 s for both",
-        f"gppo {fast['gppo', 'ideal']}/{n}, hetgppo {fast['hetgppo', 'ideal']}/{n} within 15 s",
+        f"gppo {fast['gppo', 'ideal']}/{n}, hetgppo {fast['hetgppo', 'ideal']}/{n} within 15 s "
+        f"({done['gppo', 'ideal']}/{n} and {done['hetgppo', 'ideal']}/{n} within 60 s)",
         fast["gppo", "ideal"] == n and fast["hetgppo", "ideal"] == n,
         "all runs within 15 s",
     )
@@ -394,7 +402,8 @@ def write_report(ctx: Context, wall: float) -> Path:
         f"Command: `{command}`  ",
         f"Machine: {_cpu_name()}, {_cores()} cores, torch {torch.__version__}, "
         f"Python {platform.python_version()}  ",
-        f"Wall time: {wall / 60:.1f} min (training runs already present in the runs directory are reused, not retrained)",
+        f"Wall time of this command: {wall / 60:.1f} min. Training time of the {len(ctx.run_dirs)} runs it used: "
+        f"{training_minutes(ctx.run_dirs):.1f} min in all (runs already in the runs directory are reused, not retrained)",
         "",
         "## Paper claims and what this run measured",
         "",
@@ -422,6 +431,17 @@ def write_report(ctx: Context, wall: float) -> Path:
     path = ctx.out / "report.md"
     atomic_write_text(path, "\n".join(lines))
     return path
+
+
+def training_minutes(run_dirs: list[Path]) -> float:
+    """Sum over runs of their training wall time (collection + updates), from metrics.csv."""
+    from hetmarl.logger import read_metrics
+
+    total = 0.0
+    for d in run_dirs:
+        rows = read_metrics(d / "metrics.csv")
+        total += rows[-1]["time/elapsed_s"] if rows else 0.0
+    return total / 60
 
 
 def _cpu_name() -> str:
