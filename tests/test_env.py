@@ -64,3 +64,35 @@ def test_scenario_params_for_curricula():
     env = TeamEnv(resolve_config("give_way").env, num_envs=2)
     env.set_scenario_param("passage_collision_penalty", -0.1)
     assert env.scenario_param("passage_collision_penalty") == -0.1
+
+
+def test_terminated_envs_restart_and_their_episodes_are_counted():
+    from hetmarl.models import build_model
+    from hetmarl.ppo import collect
+
+    cfg = resolve_config("give_way", overrides=["env.kwargs.done_on_completion=true", "env.max_steps=30"])
+    env = TeamEnv(cfg.env, num_envs=3)
+
+    class Teleport(torch.nn.Module):
+        """Puts env 0's agents on their goals at step 5 (a termination), then acts like a still policy."""
+
+        def __init__(self):
+            super().__init__()
+            self.calls = 0
+
+        def forward(self, obs):
+            self.calls += 1
+            if self.calls == 5:
+                for agent in env.agents:
+                    agent.set_pos(agent.goal.state.pos[0:1].clone(), batch_index=0)
+            zeros = torch.zeros(*obs.shape[:-1], env.act_dim)
+            return zeros, zeros, torch.zeros(obs.shape[:-1])
+
+    build_model(cfg.model, env)  # the env is a valid training env
+    rollout, stats = collect(env, Teleport(), 30, None, deterministic=True)
+    assert rollout.terminated[:, 0].sum() == 1 and not rollout.terminated[:, 1:].any()
+    assert rollout.episode_end[-1].all()
+    # env 0: one finished (successful) episode, its restarted one is cut by the rollout end;
+    # envs 1 and 2 each one full-length episode.
+    assert len(stats.returns) == 3
+    assert stats.success.sum() == 1

@@ -400,8 +400,7 @@ def write_report(ctx: Context, wall: float) -> Path:
         f"# {title} — `{ctx.scale}` scale",
         "",
         f"Command: `{command}`  ",
-        f"Machine: {_cpu_name()}, {_cores()} cores, torch {torch.__version__}, "
-        f"Python {platform.python_version()}  ",
+        f"Machine: {_cpu_name()}, {_cores()} cores, torch {torch.__version__}, Python {platform.python_version()}  ",
         f"Wall time of this command: {wall / 60:.1f} min. Training time of the {len(ctx.run_dirs)} runs it used: "
         f"{training_minutes(ctx.run_dirs):.1f} min in all (runs already in the runs directory are reused, not retrained)",
         "",

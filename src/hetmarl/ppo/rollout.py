@@ -84,7 +84,7 @@ def collect(env, model, steps: int, generator: torch.Generator | None, determini
             ep_return[done], ep_success[done], ep_length[done] = 0.0, False, 0
             if not last:
                 for i in terminated.nonzero().flatten().tolist():
-                    next_obs = env.reset_at(i)
+                    next_obs[i] = env.reset_at(i)[i]  # only env i restarts; the others keep theirs
         obs = next_obs
     # The rollout ends at the time limit: bootstrap from the final observation's value.
     _, _, final_value = model(obs)
