@@ -49,7 +49,9 @@ def test_expand_is_the_product_with_stable_safe_ids():
     assert [r.run_id for r in expand(spec)] == [r.run_id for r in runs]
     cfg = runs[-1].config()
     assert (cfg.model.name, cfg.env.obs_noise, cfg.train.seed, cfg.ppo.batch_size) == ("hetgppo", 0.2, 1, 400)
-    assert runs[-1].overrides == {**TINY_SET, "model.name": "hetgppo", "env.obs_noise": 0.2, "train.seed": 1}
+    # One update thread per run unless the sweep file says otherwise (runs share the cores).
+    assert runs[-1].overrides == {"train.update_threads": 1, **TINY_SET, "model.name": "hetgppo", "env.obs_noise": 0.2, "train.seed": 1}
+    assert cfg.train.update_threads == 1
 
 
 def test_ids_of_awkward_values_stay_safe_and_distinct():
