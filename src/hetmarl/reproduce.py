@@ -13,6 +13,7 @@ fits a 2-core laptop, ``paper`` uses the paper's batch sizes, seeds and iteratio
 from __future__ import annotations
 
 import math
+import os
 import platform
 import shlex
 import sys
@@ -93,7 +94,8 @@ class Context:
         failed = [o for o in outcomes if o.status == "failed"]
         if failed:
             raise HetmarlError(f"{len(failed)} training run(s) failed, e.g. {failed[0].run_dir}: {failed[0].error}")
-        dirs = [Path(o.run_dir) for o in outcomes]
+        # Relative to where the command runs, so reports and CSVs name no machine-specific paths.
+        dirs = [Path(os.path.relpath(o.run_dir)) for o in outcomes]
         self.run_dirs += [d for d in dirs if d not in self.run_dirs]
         return dirs
 
@@ -454,8 +456,6 @@ def _cpu_name() -> str:
 
 
 def _cores() -> int:
-    import os
-
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:
