@@ -35,7 +35,7 @@ def model_color(name: str) -> str:
     return f"C{names.index(name)}" if name in names else "C9"
 
 
-def _figure(rows: int, cols: int, size: tuple[float, float]):
+def new_figure(rows: int, cols: int, size: tuple[float, float]):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -44,7 +44,7 @@ def _figure(rows: int, cols: int, size: tuple[float, float]):
     return fig, fig.subplots(rows, cols, squeeze=False)
 
 
-def _save(fig, out: str | Path) -> Path:
+def save_figure(fig, out: str | Path) -> Path:
     out = check_figure_path(out)
     buf = io.BytesIO()
     # "tight" keeps captions placed below the axes (fig.text at y < 0) inside the file.
@@ -56,7 +56,7 @@ def _save(fig, out: str | Path) -> Path:
 # --------------------------------------------------------------------------- vector fields
 def plot_vector_fields(results, out: str | Path, noise: float) -> Path:
     """Fig. 3: one column per run; top row without deployment noise, bottom row with it."""
-    fig, axes = _figure(2, len(results), (4.2 * len(results), 8.4))
+    fig, axes = new_figure(2, len(results), (4.2 * len(results), 8.4))
     for col, res in enumerate(results):
         vmax = float(res.axis[-1])
         v1, v2 = np.meshgrid(res.axis, res.axis, indexing="ij")
@@ -79,7 +79,7 @@ def plot_vector_fields(results, out: str | Path, noise: float) -> Path:
         "red: rollout from v = [0, 0] (dots: what the policy observed under noise); dotted: v1 = v2",
         fontsize=10,
     )
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 # --------------------------------------------------------------------------- noise sweep
@@ -87,7 +87,7 @@ def plot_noise_sweep(sweep, out: str | Path) -> Path:
     """Fig. 5: normalised reward (mean ± std over episodes) against deployment noise, per model."""
     from hetmarl.analysis.noise_sweep import model_curves
 
-    fig, axes = _figure(1, 1, (6.4, 4.8))
+    fig, axes = new_figure(1, 1, (6.4, 4.8))
     ax = axes[0, 0]
     for model, (x, mean, std) in model_curves(sweep).items():
         runs = len({r["run"] for r in sweep.rows if r["model"] == model})
@@ -107,7 +107,7 @@ def plot_noise_sweep(sweep, out: str | Path) -> Path:
         va="top",
         fontsize=8,
     )
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 # --------------------------------------------------------------------------- training curves
@@ -155,7 +155,7 @@ def training_curves(run_dirs, metric: str = "reward", x: str = "iterations") -> 
 
 
 def plot_training(curves: dict[str, Curve], out: str | Path, metric: str, x: str, scenario: str) -> Path:
-    fig, axes = _figure(1, 1, (6.4, 4.8))
+    fig, axes = new_figure(1, 1, (6.4, 4.8))
     ax = axes[0, 0]
     for model, c in curves.items():
         n = len(c.runs)
@@ -167,4 +167,4 @@ def plot_training(curves: dict[str, Curve], out: str | Path, metric: str, x: str
     if metric == "success":
         ax.set_ylim(-0.02, 1.02)
     ax.legend()
-    return _save(fig, out)
+    return save_figure(fig, out)

@@ -95,20 +95,15 @@ def deploy(
 
 def plot_deployments(deployments: list[Deployment], out: str | Path, seconds: float = 60.0) -> Path:
     """One panel per (model, conditions): completion over time of every run."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from hetmarl.checkpoint import atomic_write_bytes
+    from hetmarl.plots import model_color, new_figure, save_figure
 
     models = sorted({d.model for d in deployments})
     conds = list(dict.fromkeys(d.conditions.name for d in deployments))
-    fig, axes = plt.subplots(len(conds), len(models), figsize=(4.2 * len(models), 3.0 * len(conds)), squeeze=False, sharey=True)
+    fig, axes = new_figure(len(conds), len(models), (4.2 * len(models), 3.0 * len(conds)))
     for d in deployments:
         ax = axes[conds.index(d.conditions.name)][models.index(d.model)]
         for row in d.completion:
-            ax.plot(d.times, row, lw=0.9, alpha=0.8)
+            ax.plot(d.times, row, lw=0.9, alpha=0.6, color=model_color(d.model))
         ax.set_title(
             f"{d.model}, {d.conditions.name}: {d.completed_within(seconds)}/{len(d.completed_at)} within {seconds:.0f} s", fontsize=9
         )
@@ -116,12 +111,4 @@ def plot_deployments(deployments: list[Deployment], out: str | Path, seconds: fl
         ax.set_ylim(-0.5, 1.05)
     for row in axes:
         row[0].set_ylabel("task completion")
-    fig.tight_layout()
-    out = Path(out)
-
-    def write(f):
-        fig.savefig(f, format="png", dpi=90)
-
-    atomic_write_bytes(out, write)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)

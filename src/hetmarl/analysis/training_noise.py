@@ -46,26 +46,18 @@ def success_by_noise(run_dirs: list[str | Path], window: int = 5) -> list[dict]:
 
 
 def plot_success_by_noise(rows: list[dict], out: str | Path) -> Path:
-    import matplotlib
+    from hetmarl.plots import model_color, new_figure, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from hetmarl.checkpoint import atomic_write_bytes
-
-    fig, ax = plt.subplots(figsize=(5, 3.4))
+    fig, axes = new_figure(1, 1, (5, 3.4))
+    ax = axes[0, 0]
     for model in sorted({r["model"] for r in rows}):
         pts = [r for r in rows if r["model"] == model]
         x = [r["obs_noise"] for r in pts]
         y = [r["success_mean"] for r in pts]
         e = [r["success_std"] for r in pts]
-        ax.errorbar(x, y, yerr=e, marker="o", capsize=3, label=model)
+        ax.errorbar(x, y, yerr=e, marker="o", capsize=3, label=model, color=model_color(model))
     ax.set_xlabel("training observation noise (uniform ±σ)")
     ax.set_ylabel("success after training")
     ax.set_ylim(-0.05, 1.05)
     ax.legend()
-    fig.tight_layout()
-    out = Path(out)
-    atomic_write_bytes(out, lambda f: fig.savefig(f, format="png", dpi=90))
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
