@@ -136,14 +136,62 @@ def test_shared_and_per_agent_models_cost_the_same_parameters_per_agent():
 
 @pytest.mark.parametrize("groups", [1, A])
 @pytest.mark.parametrize("comm_range", [None, 1.0])
-def test_linear_message_shortcut_equals_the_dense_pair_form(groups, comm_range):
+@pytest.mark.parametrize("edge_layers", [0, 1, 2])
+def test_linear_message_shortcut_equals_the_dense_pair_form(groups, comm_range, edge_layers):
     from hetmarl.models.gnn import MessagePassing, neighbourhood
 
     torch.manual_seed(0)
-    mp = MessagePassing(groups, A, 16, 1, "tanh", "sum", comm_range)
+    mp = MessagePassing(groups, A, 16, 1, "tanh", "sum", comm_range, edge_layers=edge_layers, edge_hidden=8)
     with torch.no_grad():
         mp.phi[0].bias.normal_()
     z, pos, vel = torch.randn(9, A, 16), torch.randn(9, A, 2), torch.randn(9, A, 2)
+    fast = mp(z, pos, vel)
+    # The reference: every ordered pair (i, j), masked, with the message network applied per pair.
+    senders = torch.arange(A).expand(A, A)
     mask = neighbourhood(pos, comm_range).float()
-    fast = mp.linear_messages(z, pos, vel, mask, mask.sum(-1, keepdim=True))
-    torch.testing.assert_close(fast, mp.dense_messages(z, pos, vel, mask))
+    dense = mp.dense_messages(z, mp.encode_edges(pos, vel, senders), mask, senders)
+    torch.testing.assert_close(fast, mp.act(mp.psi(z) + dense))
+
+
+def test_edge_features_are_relative_position_distance_and_relative_velocity():
+    from hetmarl.models.gnn import EDGE_FEATURES, edge_features
+
+    pos = torch.tensor([[0.0, 0.0], [3.0, 4.0]])
+    vel = torch.tensor([[1.0, 0.0], [0.0, 2.0]])
+    e = edge_features(pos, vel, torch.arange(2).expand(2, 2))
+    assert e.shape == (2, 2, EDGE_FEATURES) == (2, 2, 5)
+    torch.testing.assert_close(e[0, 1], torch.tensor([-3.0, -4.0, 5.0, 1.0, -2.0]))
+    torch.testing.assert_close(e[1, 0], torch.tensor([3.0, 4.0, 5.0, -1.0, 2.0]))
+    torch.testing.assert_close(e[1, 1], torch.zeros(5))
+
+
+def test_messages_depend_on_the_distance_through_the_edge_encoder():
+    # Two layouts with the same summed relative position but different distances: a linear
+    # message of raw (p_i - p_j) cannot tell them apart; the distance feature and the edge
+    # encoder can.
+    from hetmarl.models.gnn import MessagePassing
+
+    torch.manual_seed(0)
+    mp = MessagePassing(1, 3, 8, 1, "tanh", "sum", None, edge_layers=1, edge_hidden=8)
+    z = torch.zeros(1, 3, 8)
+    vel = torch.zeros(1, 3, 2)
+    near = torch.tensor([[[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0]]])
+    far = torch.tensor([[[0.0, 0.0], [4.0, 0.0], [-4.0, 0.0]]])
+    assert not torch.allclose(mp(z, near, vel)[:, 0], mp(z, far, vel)[:, 0], atol=1e-4)
+
+
+@pytest.mark.parametrize("name", ["gppo", "hetgppo"])
+def test_a_position_copy_in_the_node_features_breaks_translation_invariance(name):
+    # With env.pos_node_feature the environment appends the position to the observation; the
+    # model strips only obs[pos_slice], so the copy reaches the encoder and translations matter.
+    torch.manual_seed(0)
+    cfg = ModelConfig(name=name, hidden=16)
+    model = ActorCritic(cfg, A, OBS + 2, ACT, POS, VEL, None)
+    with torch.no_grad():
+        model.policy_head[-1].weight.normal_()
+    obs = torch.randn(6, A, OBS + 2, generator=torch.Generator().manual_seed(1))
+    obs[..., OBS:] = obs[..., POS]
+    shifted = obs.clone()
+    shifted[..., POS] += torch.tensor([3.0, -7.5])
+    shifted[..., OBS:] += torch.tensor([3.0, -7.5])
+    assert not torch.allclose(model(obs)[0], model(shifted)[0], atol=1e-4)

@@ -47,6 +47,11 @@ class EnvConfig:
     """[start, stop) of the absolute position in an agent's observation. None: declared layout."""
     vel_slice: list | None = None
     """[start, stop) of the absolute velocity in an agent's observation. None: declared layout."""
+    pos_node_feature: bool | None = None
+    """Append a copy of the absolute position to each agent's node features, with its own
+    independent observation noise (VMAS <= 1.3.3's give_way emitted [pos, vel, pos], so the
+    paper's robots saw their own position). The team is then translation invariant in its edges
+    only. None: the scenario's declared default (on for give_way, off elsewhere)."""
 
 
 @dataclass
@@ -59,7 +64,14 @@ class ModelConfig:
     encoder_layers: int = 1
     """Layers of the observation encoder (observation -> z_i)."""
     message_layers: int = 1
-    """Layers of the message network phi(z_j || e_ij)."""
+    """Layers of the message network phi(z_j || eps(e_ij)). With 1, phi is linear and the sum
+    over neighbours is taken before it (exact, and about 2x cheaper)."""
+    edge_layers: int = 1
+    """Layers of the nonlinear edge encoder eps applied to the five edge features (relative
+    position, distance, relative velocity) before the message network, as in the authors'
+    model. 0: the raw edge features go into phi."""
+    edge_hidden: int = 32
+    """Width of the edge encoder (the authors' 32)."""
     head_layers: int = 1
     """Hidden layers of each decoder (policy and value) after the GNN."""
     activation: str = "tanh"
@@ -163,9 +175,10 @@ class Config:
                 isinstance(value, (list, tuple)) and len(value) == 2 and all(isinstance(v, int) for v in value) and 0 <= value[0] < value[1]
             ):
                 raise HetmarlError(f"env.{key} must be [start, stop) with 0 <= start < stop, got {value!r}")
-        for key in ("hidden", "encoder_layers", "message_layers"):
+        for key in ("hidden", "encoder_layers", "message_layers", "edge_hidden"):
             _positive_int(f"model.{key}", getattr(m, key))
         _non_negative_int("model.head_layers", m.head_layers)
+        _non_negative_int("model.edge_layers", m.edge_layers)
         _in_open_unit("model.init_std", m.init_std, upper=math.inf)
         _positive_int("ppo.batch_size", p.batch_size)
         _positive_int("ppo.minibatch_size", p.minibatch_size)
@@ -312,6 +325,10 @@ def _coerce(dotted: str, value: Any, current: Any, section: Any, name: str) -> A
         if "None" in str(kind):
             return None
         raise HetmarlError(f"{dotted} may not be null")
+    if "bool" in str(kind):
+        if not isinstance(value, bool):
+            raise HetmarlError(f"{dotted} must be true or false, got {value!r}")
+        return value
     if "float" in str(kind):
         if isinstance(value, str):  # YAML 1.1 reads "3e-4" as a string
             try:

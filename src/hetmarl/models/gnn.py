@@ -1,15 +1,20 @@
 """Translation-invariant message passing over the communication graph (paper §5).
 
-    h_i = act( psi_i(z_i) + AGG_{j in N_i} phi_i(z_j || e_ij) ),   e_ij = (p_i - p_j) || (v_i - v_j)
+    h_i = act( psi_i(z_i) + AGG_{j in N_i} phi_i(z_j || eps_i(e_ij)) )
+    e_ij = (p_i - p_j) || |p_i - p_j| || (v_i - v_j)            (the authors' five edge features)
 
-phi and psi belong to the receiver i (with a shared model there is only one of each). Edges are
-relative, so shifting every agent by the same vector changes nothing. The dense form works on
-``[..., A, A, F]`` tensors, which is right for teams up to a few dozen agents.
+phi, psi and the edge encoder eps belong to the receiver i (with a shared model there is one of
+each). Edges are relative, so shifting every agent by the same vector changes nothing. eps is a
+small nonlinear MLP (``model.edge_layers``, 0 = the raw five features), as in the authors'
+model: a linear message alone cannot form a function of the distance such as "close enough to
+collide". The dense form works on ``[..., A, A, F]`` tensors, right for teams up to a few dozen.
 
-With ``message_layers=1`` phi is linear, so aggregating first and transforming after is exact:
-sum_j m_ij (W [z_j || e_ij] + b) = W [sum_j m_ij z_j || sum_j m_ij e_ij] + (sum_j m_ij) b.
-That path never builds the ``[A, A]`` pair tensor and costs one ordinary layer; deeper phi
-(``message_layers >= 2``) runs the dense pair form.
+With ``message_layers=1`` phi is linear, so for the node part aggregating first and
+transforming after is exact:
+sum_j m_ij (W_z z_j + W_e eps_ij + b) = W_z sum_j m_ij z_j + W_e sum_j m_ij eps_ij + (sum_j m_ij) b.
+That path never builds the ``[A, A, hidden]`` tensor of node messages (only the narrow edge
+tensor, which the edge encoder needs anyway); a deeper phi (``message_layers >= 2``) runs the
+dense pair form.
 """
 
 from __future__ import annotations
@@ -19,13 +24,25 @@ from torch import nn
 
 from hetmarl.models.layers import ACTIVATIONS, AgentLinear, AgentMLP
 
-EDGE_FEATURES = 4  # relative position (2) and relative velocity (2)
+EDGE_FEATURES = 5  # relative position (2), distance (1), relative velocity (2)
 
 
-def edge_features(pos: torch.Tensor, vel: torch.Tensor) -> torch.Tensor:
-    """``[..., A, 2]`` positions and velocities -> ``[..., A_i, A_j, 4]`` with e_ij = x_i - x_j."""
+def edge_features(pos: torch.Tensor, vel: torch.Tensor, senders: torch.Tensor | None = None) -> torch.Tensor:
+    """``[..., A, 2]`` positions and velocities -> ``[..., A_i, K, 5]``: p_i - p_j, |p_i - p_j|, v_i - v_j.
+
+    ``senders[i, k]`` is the k-th candidate sender j of receiver i; None means every agent (K = A).
+    """
     x = torch.cat([pos, vel], dim=-1)
-    return x.unsqueeze(-2) - x.unsqueeze(-3)
+    x_j = x.unsqueeze(-3) if senders is None else x[..., senders, :]  # [..., (1 or A), K, 4]
+    rel = x.unsqueeze(-2) - x_j
+    dist = torch.linalg.vector_norm(rel[..., :2], dim=-1, keepdim=True)
+    return torch.cat([rel[..., :2], dist, rel[..., 2:]], dim=-1)
+
+
+def other_agents(n: int, device=None) -> torch.Tensor:
+    """``[A, A-1]``: for each receiver i the indices j != i (the full graph without self-loops)."""
+    idx = torch.arange(n, device=device)
+    return torch.stack([torch.cat([idx[:i], idx[i + 1 :]]) for i in range(n)]) if n > 1 else idx.new_zeros(n, 0)
 
 
 def neighbourhood(pos: torch.Tensor, comm_range: float | None) -> torch.Tensor:
@@ -40,6 +57,14 @@ def neighbourhood(pos: torch.Tensor, comm_range: float | None) -> torch.Tensor:
     return (dist <= comm_range) & not_self
 
 
+def receiver_first(layer: nn.Module, pairs: torch.Tensor) -> torch.Tensor:
+    """Apply a per-receiver layer to ``[..., i, k, F]`` pair features.
+
+    AgentLinear maps over the agent axis -2; put the receiver i there and back.
+    """
+    return layer(pairs.transpose(-3, -2)).transpose(-3, -2)
+
+
 class MessagePassing(nn.Module):
     def __init__(
         self,
@@ -50,42 +75,56 @@ class MessagePassing(nn.Module):
         activation: str,
         aggregation: str,
         comm_range: float | None,
+        edge_layers: int = 1,
+        edge_hidden: int = 32,
     ):
         super().__init__()
         self.comm_range, self.aggregation = comm_range, aggregation
         self.psi = AgentLinear(groups, n_agents, hidden, hidden)
-        self.phi = AgentMLP(groups, n_agents, hidden + EDGE_FEATURES, hidden, hidden, message_layers, activation, activate_last=False)
+        self.edge_encoder: nn.Module | None = None
+        edge_out = EDGE_FEATURES
+        if edge_layers > 0:
+            self.edge_encoder = AgentMLP(groups, n_agents, EDGE_FEATURES, edge_hidden, edge_hidden, edge_layers, activation)
+            edge_out = edge_hidden
+        self.phi = AgentMLP(groups, n_agents, hidden + edge_out, hidden, hidden, message_layers, activation, activate_last=False)
         self.act = ACTIVATIONS[activation]()
 
     def forward(self, z: torch.Tensor, pos: torch.Tensor, vel: torch.Tensor) -> torch.Tensor:
-        mask = neighbourhood(pos, self.comm_range).to(z.dtype)  # [..., i, j]
-        count = mask.sum(dim=-1, keepdim=True)  # [..., i, 1] neighbours of i
-        if len(self.phi) == 1:
-            agg = self.linear_messages(z, pos, vel, mask, count)
+        n = z.shape[-2]
+        if self.comm_range is None:
+            # Full graph: only the A(A-1) real edges are encoded (with two robots, half of A x A).
+            senders = other_agents(n, z.device)
+            mask = torch.ones(*z.shape[:-2], n, max(n - 1, 0), dtype=z.dtype, device=z.device)
         else:
-            agg = self.dense_messages(z, pos, vel, mask)
+            senders = torch.arange(n, device=z.device).expand(n, n)
+            mask = neighbourhood(pos, self.comm_range).to(z.dtype)  # [..., i, j]
+        count = mask.sum(dim=-1, keepdim=True)  # [..., i, 1] neighbours of i
+        edges = self.encode_edges(pos, vel, senders)
+        if len(self.phi) == 1:
+            agg = self.linear_messages(z, edges, mask, count)
+        else:
+            agg = self.dense_messages(z, edges, mask, senders)
         if self.aggregation == "mean":
             agg = agg / count.clamp(min=1)
         return self.act(self.psi(z) + agg)
 
-    def linear_messages(self, z, pos, vel, mask, count) -> torch.Tensor:
-        """sum_j m_ij phi_i(z_j || e_ij) for a linear phi, without the pair tensor."""
-        x = torch.cat([pos, vel], dim=-1)
+    def encode_edges(self, pos: torch.Tensor, vel: torch.Tensor, senders: torch.Tensor | None = None) -> torch.Tensor:
+        """``[..., i, k, E]``: the receiver's encoding of each candidate edge (or the raw five features)."""
+        edges = edge_features(pos, vel, senders)
+        return edges if self.edge_encoder is None else receiver_first(self.edge_encoder, edges)
+
+    def linear_messages(self, z, edges, mask, count) -> torch.Tensor:
+        """sum_j m_ij phi_i(z_j || eps_ij) for a linear phi, without the [A, A, hidden] node pairs."""
+        m = mask.unsqueeze(-1)
         if self.comm_range is None:  # full graph: the sum over j != i is the total minus i
             sum_z = z.sum(dim=-2, keepdim=True) - z
-            sum_x = x.sum(dim=-2, keepdim=True) - x
         else:  # (a batched matmul of tiny [A, A] matrices is slower than this broadcast)
-            m = mask.unsqueeze(-1)
             sum_z = (m * z.unsqueeze(-3)).sum(dim=-2)  # sum_j m_ij z_j
-            sum_x = (m * x.unsqueeze(-3)).sum(dim=-2)
-        sum_e = count * x - sum_x  # sum_j m_ij (x_i - x_j)
+        sum_e = (m * edges).sum(dim=-2)  # sum_j m_ij eps_ij
         phi = self.phi[0]
         return phi(torch.cat([sum_z, sum_e], dim=-1)) + (count - 1) * phi.bias.transpose(0, 1).squeeze(0)
 
-    def dense_messages(self, z, pos, vel, mask) -> torch.Tensor:
-        n = z.shape[-2]
-        z_j = z.unsqueeze(-3).expand(*z.shape[:-2], n, n, z.shape[-1])  # [..., i, j, H] holds z_j
-        pair = torch.cat([z_j, edge_features(pos, vel)], dim=-1)
-        # phi belongs to the receiver i: put i on the agent axis (-2) that AgentLinear maps over.
-        messages = self.phi(pair.transpose(-3, -2)).transpose(-3, -2)  # [..., i, j, H]
+    def dense_messages(self, z, edges, mask, senders) -> torch.Tensor:
+        z_j = z[..., senders, :]  # [..., i, k, H] holds z_j for the k-th sender of i
+        messages = receiver_first(self.phi, torch.cat([z_j, edges], dim=-1))  # [..., i, k, H]
         return (messages * mask.unsqueeze(-1)).sum(dim=-2)

@@ -8,8 +8,10 @@
 | gppo-index  | shared     | GNN           | local; one-hot agent index in the encoder input (explicit typing, §6.1) |
 | mappo       | shared     | none          | central: all agents' observations |
 
-Every network sees an observation without its absolute position (that only enters through the
-relative edge features), so the team's output is invariant to translations.
+Every network sees an observation without its absolute position ``obs[pos_slice]`` (that enters
+through the relative edge features), so the team's output is invariant to translations, unless
+the environment appends a copy of the position to the node features (``env.pos_node_feature``,
+on for give_way as in the paper): then only the messages are.
 """
 
 from __future__ import annotations
@@ -68,7 +70,11 @@ class ActorCritic(nn.Module):
         self.register_buffer("agent_index", torch.eye(n_agents), persistent=False)
         enc_in = len(keep) + (n_agents if self.family.index else 0)
         self.encoder = AgentMLP(groups, n_agents, enc_in, h, h, cfg.encoder_layers, act)
-        self.gnn = MessagePassing(groups, n_agents, h, cfg.message_layers, act, cfg.aggregation, comm_range) if self.family.comm else None
+        self.gnn = (
+            MessagePassing(groups, n_agents, h, cfg.message_layers, act, cfg.aggregation, comm_range, cfg.edge_layers, cfg.edge_hidden)
+            if self.family.comm
+            else None
+        )
         self.policy_head = AgentMLP(groups, n_agents, h, h, 2 * act_dim, cfg.head_layers + 1, act, activate_last=False, last_gain=0.01)
         with torch.no_grad():
             self.policy_head[-1].bias[..., act_dim:] = math.log(cfg.init_std)
