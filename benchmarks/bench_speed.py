@@ -1,6 +1,7 @@
 """Speed figures for give_way: raw simulator vs our collection, and paper-preset iterations.
 
     python benchmarks/bench_speed.py [--repeats 3] [--iterations 3] [--models gppo hetgppo]
+                                     [--set key=value ...] [--compare key=value ...]
 
 Prints, at the paper preset's number of environments (60 000 steps / 500 = 120 envs):
   - raw VMAS env-steps/s (random actions, no policy)
@@ -8,6 +9,10 @@ Prints, at the paper preset's number of environments (60 000 steps / 500 = 120 e
   - wall time of one paper-preset iteration, split into collection and update, per model
 Medians over repeats; raw and collection are measured alternately in one process so that the
 ratio is side by side. Threads: 1 (the trainer's default).
+
+``--compare`` adds a variant of every model with those config keys (e.g. ``model.edge_layers=0``,
+the raw edge features without the edge encoder); its iterations alternate with the default's,
+and the ratio variant / default is printed per model.
 """
 
 from __future__ import annotations
@@ -52,11 +57,13 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=200, help="steps per raw/collection measurement")
     ap.add_argument("--hidden", type=int, default=None, help="model width (default: the config default)")
     ap.add_argument("--update-threads", type=int, default=None, help="threads of the update (default: every usable core)")
+    ap.add_argument("--set", nargs="*", default=[], help="config overrides of every measurement")
+    ap.add_argument("--compare", nargs="*", default=[], help="config overrides of a variant timed side by side")
     args = ap.parse_args()
     torch.set_num_threads(1)
     print(f"machine: {platform.processor() or platform.machine()}, {torch.get_num_threads()} torch thread(s), torch {torch.__version__}")
 
-    extra = [f"model.hidden={args.hidden}"] if args.hidden else []
+    extra = list(args.set) + ([f"model.hidden={args.hidden}"] if args.hidden else [])
     if args.update_threads:
         extra.append(f"train.update_threads={args.update_threads}")
     cfg = resolve_config("give_way", "paper", overrides=extra)
@@ -77,19 +84,27 @@ def main() -> None:
         f"paper-preset iteration (batch {cfg.ppo.batch_size}, minibatch {cfg.ppo.minibatch_size}, "
         f"{cfg.ppo.epochs} epochs, hidden {cfg.model.hidden}), median of {args.iterations}:"
     )
-    per_model = {}
+    variants = {"default": []} | ({"variant": list(args.compare)} if args.compare else {})
+    per_model: dict[tuple[str, str], float] = {}
     for name in args.models:
-        trainer = Trainer(resolve_config("give_way", "paper", overrides=[f"model.name={name}", *extra]))
-        print(f"  ({name}: update on {trainer.update_threads} thread(s))")
-        times = []
+        trainers = {
+            v: Trainer(resolve_config("give_way", "paper", overrides=[f"model.name={name}", *extra, *o])) for v, o in variants.items()
+        }
+        print(f"  ({name}: update on {trainers['default'].update_threads} thread(s))")
+        times: dict[str, list] = {v: [] for v in variants}
         for _ in range(args.iterations):
-            m = trainer.run_iteration()
-            times.append((m["time/collect_s"] + m["time/update_s"], m["time/collect_s"], m["time/update_s"]))
-        total, col, upd = (statistics.median(x) for x in zip(*times))
-        per_model[name] = total
-        print(f"  {name:8s} {total:6.1f} s  (collection {col:5.1f} s, update {upd:5.1f} s)")
-    if "gppo" in per_model and "hetgppo" in per_model:
-        print(f"  hetgppo / gppo = {per_model['hetgppo'] / per_model['gppo']:.2f}")
+            for v, trainer in trainers.items():  # alternate, so both see the same machine load
+                m = trainer.run_iteration()
+                times[v].append((m["time/collect_s"] + m["time/update_s"], m["time/collect_s"], m["time/update_s"]))
+        for v in variants:
+            total, col, upd = (statistics.median(x) for x in zip(*times[v]))
+            per_model[name, v] = total
+            label = name if v == "default" else f"{name} + {' '.join(args.compare)}"
+            print(f"  {label:8s} {total:6.1f} s  (collection {col:5.1f} s, update {upd:5.1f} s)")
+        if args.compare:
+            print(f"  {name}: variant / default = {per_model[name, 'variant'] / per_model[name, 'default']:.2f}")
+    if ("gppo", "default") in per_model and ("hetgppo", "default") in per_model:
+        print(f"  hetgppo / gppo = {per_model['hetgppo', 'default'] / per_model['gppo', 'default']:.2f}")
 
 
 if __name__ == "__main__":
