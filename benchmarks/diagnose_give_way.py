@@ -7,7 +7,9 @@ per robot: the fraction of its goal distance covered, whether it ends on its goa
 position (y > 0.2 is inside the recess above the corridor), the policy's action std and mean
 commanded speed in m/s, and the fraction of steps whose command falls inside the velocity
 controller's dead zone (give_way zeroes commands with norm < ``min_input_norm``, 0.08 m/s), in
-the whole episode and in the steps after the other robot reached its goal. A robot parked in
+the whole episode and in the steps after the other robot reached its goal, and the fraction of
+steps whose (tanh-squashed) action mean is saturated (|mean| > 0.95 in some component, where
+the squashing's gradient all but vanishes). A robot parked in
 the recess whose commands sit in the dead zone gets no reward signal from exploring, which is
 one of the explanations of the plateau at a per-agent return of about 6.2 tested in
 docs/give_way_plateau.md.
@@ -38,7 +40,7 @@ def diagnose(run_dir: str, checkpoint: str = "last", envs: int = 60) -> dict:
     dead = float(scen.min_input_norm)
     generator = torch.Generator().manual_seed(EVAL_SEED)
     on_goal_at = torch.full((envs, env.n_agents), -1)
-    speeds, in_dead, stds, ret = [], [], [], torch.zeros(envs, env.n_agents)
+    speeds, in_dead, stds, saturated, ret = [], [], [], [], torch.zeros(envs, env.n_agents)
     for t in range(cfg.env.max_steps):
         mean, log_std, _ = model(obs)
         action = D.sample(mean, log_std, generator)
@@ -47,12 +49,13 @@ def diagnose(run_dir: str, checkpoint: str = "last", envs: int = 60) -> dict:
         speeds.append(norm)
         in_dead.append(norm < dead)
         stds.append(log_std.exp().mean(-1) * v_range)
+        saturated.append(mean.abs().amax(-1) > 0.95)  # tanh mean at its bound: its gradient vanishes
         obs, reward, _, _, _ = env.step(action)
         ret += reward
         for i, a in enumerate(agents):
             reached = torch.linalg.vector_norm(a.state.pos - a.goal.state.pos, dim=-1) < a.goal.shape.radius
             on_goal_at[:, i] = torch.where((on_goal_at[:, i] < 0) & reached, t, on_goal_at[:, i])
-    speeds, in_dead, stds = torch.stack(speeds), torch.stack(in_dead), torch.stack(stds)  # [T, E, A]
+    speeds, in_dead, stds, saturated = (torch.stack(x) for x in (speeds, in_dead, stds, saturated))  # [T, E, A]
     final = torch.stack([torch.linalg.vector_norm(a.state.pos - a.goal.state.pos, dim=-1) for a in agents], -1)
     steps = torch.arange(cfg.env.max_steps).view(-1, 1)
     rows = []
@@ -71,6 +74,8 @@ def diagnose(run_dir: str, checkpoint: str = "last", envs: int = 60) -> dict:
                 "speed_mps": float(speeds[..., i].mean()),
                 "dead_zone": float(in_dead[..., i].float().mean()),
                 "dead_zone_after_other_on_goal": float(in_dead[..., i][after].float().mean()) if after.any() else float("nan"),
+                "saturated_mean": float(saturated[..., i].float().mean()),
+                "saturated_after_other_on_goal": float(saturated[..., i][after].float().mean()) if after.any() else float("nan"),
             }
         )
     return {"run": run_dir, "checkpoint": path.name, "iteration": int(state["iteration"]), "return": float(ret.mean()), "robots": rows}

@@ -1,6 +1,7 @@
-"""Analyses of the paper's §6 evidence: vector-field symmetry, noise sweeps, training curves."""
+"""Analyses of the paper's evidence: vector-field symmetry, noise sweeps, deployments, training budgets."""
 
 import csv
+import dataclasses
 import json
 import math
 import shutil
@@ -11,13 +12,17 @@ import torch
 import yaml
 
 from hetmarl.analysis import asymmetry, normalise, parse_levels, vector_field, vector_fields
-from hetmarl.analysis.noise_sweep import NoiseSweep, model_curves, noise_sweep, random_team_reward
+from hetmarl.analysis.budget import at_iteration, paper_budget, run_budget
+from hetmarl.analysis.deployment import IDEAL, completion, deploy
+from hetmarl.analysis.noise_sweep import BEST_RUN, NoiseSweep, model_curves, noise_sweep
+from hetmarl.analysis.references import random_team_reward, reference_reward
 from hetmarl.cli import main
 from hetmarl.config import resolve_config
 from hetmarl.envs import TeamEnv
 from hetmarl.evaluate import evaluate, load_run, policy_for
 from hetmarl.logger import read_metrics
 from hetmarl.plots import training_curves
+from hetmarl.ppo.update import Batch, update
 from hetmarl.train import train
 
 TINY = ["ppo.batch_size=800", "ppo.minibatch_size=400", "ppo.epochs=2", "train.iterations=2"]
@@ -31,13 +36,15 @@ def _train(root, name, scenario="het_mass", model="gppo", extra=()):
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """Real tiny runs: GPPO and HetGPPO on het_mass, and a 3-agent navigation run."""
+    """Real tiny runs: GPPO and HetGPPO on het_mass, a 3-agent navigation run and a give_way run."""
     root = tmp_path_factory.mktemp("analysis")
     nav = ["env.kwargs.n_agents=3", "env.max_steps=20", "ppo.batch_size=40", "ppo.minibatch_size=40", "train.iterations=1"]
+    gw = ["env.max_steps=50", "ppo.batch_size=100", "ppo.minibatch_size=50", "train.iterations=1"]
     return {
         "gppo": _train(root, "gppo"),
         "hetgppo": _train(root, "hetgppo", model="hetgppo"),
         "three": _train(root, "three", scenario="navigation", extra=nav),
+        "give_way": _train(root, "give_way", scenario="give_way", model="hetgppo", extra=gw),
     }
 
 
@@ -67,11 +74,11 @@ def run_cli(capsys, *argv):
 
 # --------------------------------------------------------------------------- pure definitions
 def test_normalise_hand_numbers():
-    assert normalise(5.0, r_random=-5.0, r_best=15.0) == pytest.approx(0.5)
+    assert normalise(5.0, r_random=-5.0, r_ref=15.0) == pytest.approx(0.5)
     assert normalise(15.0, -5.0, 15.0) == 1.0 and normalise(-5.0, -5.0, 15.0) == 0.0
     assert normalise([-15.0, 25.0], -5.0, 15.0).tolist() == pytest.approx([-0.5, 1.5])  # noise can go below random
     with pytest.raises(ValueError, match="not above the random team"):
-        normalise(1.0, r_random=2.0, r_best=2.0)
+        normalise(1.0, r_random=2.0, r_ref=2.0)
 
 
 def test_parse_levels():
@@ -143,18 +150,103 @@ def test_rollouts_start_at_rest_and_noise_only_changes_what_is_seen(runs):
 def test_noise_sweep_rows_and_normalisation(runs):
     sweep = noise_sweep([runs["gppo"], runs["hetgppo"]], [0.0, 0.5], episodes=4)
     assert len(sweep.rows) == 4 and {r["noise"] for r in sweep.rows} == {0.0, 0.5}
+    env_cfg = load_run(runs["gppo"])[0].env
+    # One fixed map: 0 = the random team, 1 = the light-agent-only script, both on the sweep's episodes.
+    assert (sweep.r_ref, sweep.reference) == reference_reward(env_cfg, 4)
+    assert sweep.reference.startswith("script:") and sweep.r_random == random_team_reward(env_cfg, 4)[0]
+    assert sweep.r_random < sweep.r_ref  # random actions waste energy on het_mass
+    # Actions are sampled by default, as the authors did; the numbers are exactly `hetmarl eval --stochastic`'s.
     clean = {r["run"]: r for r in sweep.rows if r["noise"] == 0.0}
-    assert sweep.r_best == max(r["reward_mean"] for r in clean.values())
-    assert clean[sweep.best_run]["normalised_mean"] == pytest.approx(1.0)
-    # The sweep's numbers are exactly `hetmarl eval`'s, and the random team is the same on every call.
-    assert clean[str(runs["gppo"])]["reward_mean"] == evaluate(runs["gppo"], episodes=4)["reward_mean"]
-    assert sweep.r_random == random_team_reward(load_run(runs["gppo"])[0].env, 4)[0]
-    assert sweep.r_random < sweep.r_best  # random actions waste energy on het_mass
-    span = sweep.r_best - sweep.r_random
+    assert clean[str(runs["gppo"])]["reward_mean"] == evaluate(runs["gppo"], episodes=4, deterministic=False)["reward_mean"]
+    assert clean[str(runs["gppo"])]["reward_mean"] != evaluate(runs["gppo"], episodes=4)["reward_mean"]
+    span = sweep.r_ref - sweep.r_random
     for r in sweep.rows:
         assert r["normalised_mean"] == pytest.approx((r["reward_mean"] - sweep.r_random) / span)
         assert r["normalised_std"] == pytest.approx(r["reward_std"] / span)
-        assert r["success"] is None and r["scenario"] == "het_mass"
+        assert r["success"] is None and r["scenario"] == "het_mass" and r["actions"] == "sampled"
+
+
+def test_normalisation_does_not_depend_on_the_runs_compared(runs):
+    both = noise_sweep([runs["gppo"], runs["hetgppo"]], [0.0], episodes=3)
+    alone = noise_sweep([runs["hetgppo"]], [0.0], episodes=3)
+    assert (alone.r_random, alone.r_ref) == (both.r_random, both.r_ref)
+    het = lambda sw: next(r for r in sw.rows if r["model"] == "hetgppo")["normalised_mean"]  # noqa: E731
+    assert het(alone) == het(both)
+
+
+def test_deterministic_sweep_plays_mean_actions(runs):
+    sweep = noise_sweep([runs["gppo"]], [0.0], episodes=3, deterministic=True)
+    assert sweep.actions == "mean" and sweep.rows[0]["actions"] == "mean"
+    assert sweep.rows[0]["reward_mean"] == evaluate(runs["gppo"], episodes=3)["reward_mean"]
+
+
+def test_scenario_without_a_script_falls_back_to_the_best_run_and_says_so(runs):
+    sweep = noise_sweep([runs["three"]], [0.5], episodes=2, strict=False)
+    assert sweep.reference == f"{BEST_RUN}: {runs['three']}"
+    assert sweep.r_ref == evaluate(runs["three"], episodes=2, deterministic=False)["reward_mean"]  # its own noise-free reward
+    assert sweep.rows[0]["reference"] == sweep.reference
+
+
+# --------------------------------------------------------------------------- deployment (Fig. 8)
+def test_completion_is_the_authors_measure_on_x():
+    x = lambda *v: torch.tensor(v)  # noqa: E731
+    # Robot 1 (agent_0) spawns at x = -2 and must reach x >= 2; robot 2 (agent_1) the mirror image.
+    assert completion(x(-2.0), x(2.0)).item() == 0.0
+    assert completion(x(2.3), x(-2.3)).item() == 1.0  # past the thresholds counts as done
+    assert completion(x(0.0), x(0.0)).item() == 0.5
+    assert completion(x(2.0), x(2.0)).item() == 0.5  # one robot there, the other not moved
+    assert completion(x(-2.5), x(2.0)).item() == pytest.approx(-0.0625)  # backing away goes below 0
+
+
+def test_deployment_runs_are_separate_resets(runs):
+    three = deploy(runs["give_way"], IDEAL, runs=3, seconds=0.1)
+    assert three.completion.shape == (3, 3) and three.times.tolist() == pytest.approx([0.0, 0.05, 0.1])
+    start = three.completion[:, 0].tolist()
+    assert len(set(start)) == 3  # each run its own spawn noise, not three copies of one reset
+    assert all(abs(c) < 0.01 for c in start)  # at the spawn: completion about 0 (spawn noise ±0.02)
+    two = deploy(runs["give_way"], IDEAL, runs=2, seconds=0.1)
+    assert two.completion[:, 0].tolist() == start[:2]  # run i's reset depends on its own seed only
+
+
+# --------------------------------------------------------------------------- training budgets
+class TinyPolicy(torch.nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.lin = torch.nn.Linear(3, 3)
+
+    def forward(self, obs):
+        out = self.lin(obs)
+        return out[..., :2], torch.zeros_like(out[..., :2]), out[..., 2]
+
+
+class CountingSGD(torch.optim.SGD):
+    steps = 0
+
+    def step(self, closure=None):
+        self.steps += 1
+        return super().step(closure)
+
+
+def test_budget_of_a_run_is_what_update_spends(runs):
+    cfg = load_run(runs["gppo"])[0]  # het_mass: batch 800 over 200-step episodes, 2 epochs
+    cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, minibatch_size=300))  # 800 / 300 is not whole
+    b = run_budget(cfg)
+    assert (b.frames, b.gradient_steps) == (800, 4)  # 2 full minibatches per pass: update drops the remainder
+    # The minibatch steps ppo.update really takes on a batch of b.frames samples.
+    model, n = TinyPolicy(), b.frames
+    opt = CountingSGD(model.parameters(), lr=1e-3)
+    z = lambda *shape: torch.zeros(n, *shape)  # noqa: E731
+    update(model, opt, Batch(torch.randn(n, 2, 3), z(2, 2), z(2), z(2, 2), z(2, 2), torch.randn(n, 2), z(2)), cfg.ppo, 0.01, None)
+    assert opt.steps == b.gradient_steps
+
+
+def test_budget_rounds_batches_up_to_whole_episodes(tiny):
+    cfg = tiny("give_way", extra=["ppo.batch_size=1001", "ppo.minibatch_size=300", "ppo.epochs=3"])
+    assert cfg.env.max_steps == 500
+    b = run_budget(cfg)
+    assert b.frames == 1500 and b.gradient_steps == 3 * 5  # 3 episodes of 500; 5 full minibatches of 300
+    paper = paper_budget("give_way")
+    assert at_iteration(20, paper) == "iteration 20 = 0.6 M frames, 7 324 gradient steps"  # 20 x 30 000 / 2 048 x 25
 
 
 # --------------------------------------------------------------------------- commands end to end
@@ -178,12 +270,27 @@ def test_noise_sweep_command_writes_plot_and_csv(runs, tmp_path, capsys):
     with open(tmp_path / "sweep.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert list(rows[0]) == [
-        "run", "model", "scenario", "noise", "reward_mean", "reward_std", "success", "normalised_mean", "normalised_std", "episodes"
+        "run", "model", "scenario", "noise", "reward_mean", "reward_std", "success", "normalised_mean", "normalised_std", "episodes",
+        "actions", "reference", "r_random", "r_ref",
     ]  # fmt: skip
     assert [(r["model"], float(r["noise"])) for r in rows] == [("gppo", 0.0), ("gppo", 1.0), ("hetgppo", 0.0), ("hetgppo", 1.0)]
-    assert max(float(r["normalised_mean"]) for r in rows if r["noise"] == "0.0") == pytest.approx(1.0)
-    assert all(r["success"] == "" for r in rows)
-    assert "r_random" in stdout and "gppo: normalised" in stdout
+    for r in rows:
+        expected = (float(r["reward_mean"]) - float(r["r_random"])) / (float(r["r_ref"]) - float(r["r_random"]))
+        assert float(r["normalised_mean"]) == pytest.approx(expected)
+        assert r["success"] == "" and r["actions"] == "sampled" and r["reference"].startswith("script:")
+    assert "r_random" in stdout and "gppo: normalised" in stdout and "actions sampled" in stdout
+    code, stdout, _ = run_cli(capsys, *argv, "--deterministic")
+    with open(tmp_path / "sweep.csv", newline="") as f:
+        assert code == 0 and {r["actions"] for r in csv.DictReader(f)} == {"mean"} and "actions mean" in stdout
+
+
+def test_deploy_command_keeps_its_flags_and_states_the_stand_in(runs, tmp_path, capsys):
+    out = tmp_path / "deploy.png"
+    argv = ["deploy", runs["give_way"], "--runs", 2, "--seconds", 0.1, "--delay", 1, "--vel-noise", 0.1, "--obs-noise", 0.0]
+    code, stdout, _ = run_cli(capsys, *argv, "--checkpoint", "last", "--out", out)
+    assert code == 0 and out.read_bytes()[:8] == PNG_MAGIC
+    assert "ideal: 0/2 runs (separate resets)" in stdout and "real-like: 0/2" in stdout  # 0.1 s cannot complete the task
+    assert "stand-in for a real robot" in stdout and "thresholds at ±2" in stdout
 
 
 def test_plot_training_command(runs, tmp_path, capsys):

@@ -33,6 +33,31 @@ def test_observation_noise_is_uniform_and_bounded():
     assert noisy.positions(diff).abs().max() > 0.2
 
 
+def test_give_way_keeps_a_position_copy_with_its_own_noise():
+    clean = TeamEnv(resolve_config("give_way", overrides=["env.obs_noise=0"]).env, num_envs=8, seed=2)
+    assert clean.pos_node_feature and clean.obs_dim == clean.sim_obs_dim + 2
+    clean.seed(2)
+    obs = clean.reset()
+    torch.testing.assert_close(obs[..., -2:], clean.positions(obs))  # the copy is the position
+    noisy = TeamEnv(resolve_config("give_way", overrides=["env.obs_noise=0.2"]).env, num_envs=8, seed=2)
+    noisy.seed(2)
+    noise = noisy.reset() - obs
+    # Each copy gets its own draw: the edge position and the node position disagree.
+    assert not torch.allclose(noise[..., -2:], noisy.positions(noise))
+    assert noise[..., -2:].abs().max() <= 0.2 + 1e-6
+
+
+def test_position_copy_is_off_outside_give_way_and_can_be_switched():
+    assert not TeamEnv(resolve_config("het_mass").env, num_envs=2).pos_node_feature
+    env = TeamEnv(resolve_config("give_way", overrides=["env.pos_node_feature=false"]).env, num_envs=2)
+    assert not env.pos_node_feature and env.obs_dim == env.sim_obs_dim
+
+
+def test_give_way_penalises_robot_collisions_from_the_start():
+    env = TeamEnv(resolve_config("give_way").env, num_envs=2)
+    assert env.scenario_param("agent_collision_penalty") == -0.1
+
+
 def test_actions_are_scaled_and_clamped_to_the_agent_range():
     env = TeamEnv(resolve_config("give_way").env, num_envs=2)
     assert torch.allclose(env.u_range, torch.full_like(env.u_range, 0.5))  # give_way v_range

@@ -4,8 +4,10 @@ import re
 
 import pytest
 
+from hetmarl.analysis.verdicts import verdict_real_like
 from hetmarl.cli import main
-from hetmarl.reproduce import FIGURES, reproduce
+from hetmarl.paper_settings import FIGURE_SCENARIOS
+from hetmarl.reproduce import FIGURES, Context, reproduce, write_report
 
 
 @pytest.mark.parametrize("name", list(FIGURES))
@@ -21,6 +23,28 @@ def test_reproduce_smoke(name, tmp_path):
     assert "Wall time" in text and "Machine" in text and "hetmarl reproduce" in text
     runs = list((tmp_path / "smoke" / "runs").glob("*/*/config.yaml"))
     assert len(runs) >= 2
+    # Every report states its scenarios and compares training in frames and gradient steps with the paper's.
+    for scenario in FIGURE_SCENARIOS[name]:
+        assert f"**`{scenario}`**" in text and f"- `{scenario}`, per iteration: here" in text
+    assert "## Settings and departures from the paper" in text and "Departure:" in text
+    assert re.search(r"in the paper \(.+\) [0-9 ]+ frames and ~[0-9 ]+ gradient steps", text)
+    assert re.search(r"trained to iteration 2 = 200 frames, \d+ gradient steps", text)
+
+
+def test_report_shows_inconclusive_with_its_reason(tmp_path):
+    ctx = Context("fig8-deployment", "quick", tmp_path, workers=1, ray=None)
+    ctx.claim("Under real-world conditions GPPO fails often", "GPPO 5/10", "gppo 0/10", verdict_real_like(0, 10, 0, 10, 10))
+    text = write_report(ctx, wall=1.0).read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| Under real-world"))
+    assert "| inconclusive — not every ideal run completed (GPPO 0/10)" in row and "| yes |" not in row
+    assert "stand-in for a real robot" in text  # the figure's departure is stated even without runs
+
+
+def test_smoke_scale_reports_no_verdict(tmp_path):
+    ctx = Context("fig8-deployment", "smoke", tmp_path, workers=1, ray=None)
+    ctx.claim("c", "p", "m", verdict_real_like(10, 10, 5, 10, 10))  # would be "yes" at another scale
+    row = next(line for line in write_report(ctx, wall=1.0).read_text().splitlines() if line.startswith("| c |"))
+    assert "| n/a (smoke) |" in row
 
 
 def test_reproduce_bad_input(capsys, tmp_path):

@@ -92,6 +92,8 @@ def _scenarios(args) -> int:
         kwargs = ", ".join(f"{k}={v}" for k, v in s.kwargs.items()) or "-"
         print(f"{s.name:<20} {s.max_steps:>5}  {s.obs_noise:>9}  {s.success or '-':<12} {kwargs}")
         print(f"{'':<52}{s.paper}")
+        for line in s.departures:
+            print(f"{'':<52}- {line}")
     print("\nAny other VMAS scenario trains too (episode length 200 unless env.max_steps is set).")
     return 0
 

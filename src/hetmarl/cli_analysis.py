@@ -32,10 +32,21 @@ def _noise_sweep(args) -> int:
 
     out = check_figure_path(args.out)
     levels = parse_levels(args.levels)
-    sweep = noise_sweep(args.run_dirs, levels, args.episodes, args.checkpoint, device=args.device, progress=not args.no_progress)
+    sweep = noise_sweep(
+        args.run_dirs,
+        levels,
+        args.episodes,
+        args.checkpoint,
+        device=args.device,
+        progress=not args.no_progress,
+        deterministic=args.deterministic,
+    )
     csv_path = write_csv(sweep, out.with_suffix(".csv"))
     plot_noise_sweep(sweep, out)
-    print(f"{sweep.scenario}: r_random {sweep.r_random:.3f} (normalised 0), r_best {sweep.r_best:.3f} (normalised 1, {sweep.best_run})")
+    print(
+        f"{sweep.scenario}: r_random {sweep.r_random:.3f} (normalised 0, uniform-random team), r_ref {sweep.r_ref:.3f} "
+        f"(normalised 1, {sweep.reference}); policy actions {sweep.actions}"
+    )
     for model, (x, mean, std) in model_curves(sweep).items():
         print(f"{model}: normalised {mean[0]:.3f} ± {std[0]:.3f} at noise {x[0]:g}, {mean[-1]:.3f} ± {std[-1]:.3f} at noise {x[-1]:g}")
     print(f"wrote {out} and {csv_path}")
@@ -73,6 +84,9 @@ def add_analysis_commands(sub) -> None:
     n.add_argument("--checkpoint", default="last", help="last, best or a checkpoint file")
     n.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     n.add_argument("--out", default="noise_sweep.png", help="figure file; the CSV is written next to it (same name, .csv)")
+    n.add_argument(
+        "--deterministic", action="store_true", help="play the policies' mean actions (default: sample them, as the authors did)"
+    )
     n.add_argument("--no-progress", action="store_true", help="no progress bar")
     n.set_defaults(func=_noise_sweep)
 

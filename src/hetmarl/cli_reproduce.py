@@ -14,7 +14,7 @@ def _reproduce(args) -> int:
 
 
 def _deploy(args) -> int:
-    from hetmarl.analysis.deployment import IDEAL, Conditions, deploy, plot_deployments
+    from hetmarl.analysis.deployment import IDEAL, STAND_IN, Conditions, deploy, plot_deployments
 
     real = Conditions("real-like", delay_steps=args.delay, vel_noise=args.vel_noise, obs_noise=args.obs_noise)
     results = [
@@ -22,8 +22,9 @@ def _deploy(args) -> int:
     ]
     for d in results:
         done, total = d.completed_within(args.seconds), len(d.completed_at)
-        print(f"{d.model} {d.run} {d.conditions.name}: {done}/{total} runs completed within {args.seconds:.0f} s")
+        print(f"{d.model} {d.run} {d.conditions.name}: {done}/{total} runs (separate resets) completed within {args.seconds:.0f} s")
     out = plot_deployments(results, args.out, args.seconds)
+    print(f"completion: the authors' measure (x only, thresholds at ±2); real-like conditions: {STAND_IN}")
     print(f"wrote {out}")
     return 0
 

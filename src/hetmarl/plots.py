@@ -100,14 +100,20 @@ def plot_noise_sweep(sweep, out: str | Path) -> Path:
     fig.text(
         0.5,
         -0.02,
-        "normalised = (r - r_random) / (r_best - r_random); "
-        f"1 = best noise-free team ({Path(sweep.best_run).name}, r_best = {sweep.r_best:.3g}), "
-        f"0 = uniform random actions (r_random = {sweep.r_random:.3g}).\nMean ± std over the episodes of all runs of a model.",
+        f"normalised = (r - r_random) / (r_ref - r_random); 1 = {_short_reference(sweep.reference)} (r_ref = {sweep.r_ref:.3g}),\n"
+        f"0 = uniform random actions (r_random = {sweep.r_random:.3g}), both noise-free on the same episodes. "
+        f"Policy actions {sweep.actions}. Mean ± std over the episodes of all runs of a model.",
         ha="center",
         va="top",
         fontsize=8,
     )
     return save_figure(fig, out)
+
+
+def _short_reference(reference: str) -> str:
+    # The fallback names a run by its full path; its directory name is enough under a plot.
+    head, _, run = reference.partition(": ")
+    return f"{head} ({Path(run).name})" if run and not head.startswith("script") else reference
 
 
 # --------------------------------------------------------------------------- training curves

@@ -160,7 +160,7 @@ class Trainer:
             "rollout/reward_std": float(returns.std()) if len(returns) > 1 else 0.0,
             "rollout/success": float(episodes.success.float().mean()) if episodes.success is not None else math.nan,
             "rollout/episodes": float(len(returns)),
-            **{f"rollout/{k}": float(v.mean()) for k, v in episodes.extras.items()},
+            **{f"rollout/{k}": _episode_mean(v, episodes.success, k in self.env.spec.success_metrics) for k, v in episodes.extras.items()},
             **{f"train/{k}": v for k, v in stats.items()},
             "time/frames": float(self.frames),
             "time/fps": rollout.frames / (t2 - t0),
@@ -173,6 +173,13 @@ class Trainer:
             cb.on_iteration_end(self, self.iteration - 1, metrics)
             metrics.update(cb.metrics())
         return metrics
+
+
+def _episode_mean(values: torch.Tensor, success: torch.Tensor | None, over_successes: bool) -> float:
+    """Mean of an episode metric; a value recorded on the step of success counts only where it came."""
+    if over_successes:
+        values = values[success] if success is not None else values[:0]
+    return float(values.mean()) if len(values) else math.nan
 
 
 # ---------------------------------------------------------------------- entry point

@@ -1,4 +1,5 @@
-"""Analyses of trained runs behind the paper's evidence (§6): vector fields and noise sweeps.
+"""Analyses of trained runs behind the paper's evidence (§6, §7): vector fields, noise sweeps,
+deployments, training budgets, and the verdicts that judge the paper's claims on them.
 
 Each analysis is a library function returning plain data (for ``hetmarl reproduce`` and tests);
 ``hetmarl.plots`` draws them and ``hetmarl.cli_analysis`` wires them to the command line.
@@ -36,10 +37,12 @@ def common_scenario(run_dirs, configs: list[Config]) -> str:
 
 
 # Re-exported last: the submodules import the helpers above (inside functions, so no cycle).
-from hetmarl.analysis.noise_sweep import NoiseSweep, noise_sweep, normalise, parse_levels, random_team_reward  # noqa: E402
+from hetmarl.analysis.noise_sweep import NoiseSweep, noise_sweep, normalise, parse_levels  # noqa: E402
+from hetmarl.analysis.references import LightAgentOnly, random_team_reward, reference_reward, reference_team  # noqa: E402
 from hetmarl.analysis.vector_field import VectorField, asymmetry, vector_field, vector_fields  # noqa: E402
 
 __all__ = [
+    "LightAgentOnly",
     "NoiseSweep",
     "VectorField",
     "asymmetry",
@@ -48,6 +51,8 @@ __all__ = [
     "normalise",
     "parse_levels",
     "random_team_reward",
+    "reference_reward",
+    "reference_team",
     "run_config",
     "vector_field",
     "vector_fields",

@@ -1,15 +1,23 @@
 """Real-world-like deployment of give_way policies (paper Fig. 8).
 
-A real robot brings what the simulator of training did not: a control delay, noisy velocity
-estimates, and a velocity controller between the policy and the motors. give_way already runs
-its policies through VMAS's velocity controller (as the paper's robots ran theirs); this module
-adds the delay (``dt_delay`` steps, a VMAS give_way kwarg) and velocity-estimate noise
-(``env.vel_noise``), runs N episodes of up to 60 s, and records task completion over time:
+The paper deployed on two RoboMaster S1 robots. hetmarl has no robots: its "real-like"
+conditions are a **stand-in** — a control delay (``dt_delay`` steps of 50 ms, a VMAS give_way
+kwarg) and U(-s, s) noise on the velocity estimates (``env.vel_noise``), on top of the VMAS
+velocity controller the policies always run through — not a model of the paper's robots.
 
-    completion(t) = 1 - sum_i d_i(t) / sum_i d_i(0)
+Task completion over time is the authors' measure (their plotting script), on x only with
+thresholds at ±2:
 
-(the paper's scaled sum of negative goal distances: 0 at the start, 1 with both robots on their
-goals). A run is completed when both robots are on their goals (give_way's ``goal_reached``).
+    completion = 1 - (|min(x_1 - 2, 0)| + |max(x_2 + 2, 0)|) / 8
+
+In VMAS 1.5.2's give_way, ``agent_0`` (robot 1 above) spawns at x = -2 and has its goal at
+x = +2.29, and ``agent_1`` (robot 2) spawns at x = +2 with its goal at x = -2.29; so completion
+is 0 at the spawn (up to the ±0.02 spawn noise) and 1 once robot 1 is at x >= 2 and robot 2 at
+x <= -2. A run is completed when completion first reaches 1.
+
+Runs are separate resets. give_way draws its spawn noise once per reset for the whole batch, so
+N environments of one reset played with mean actions would be N copies of one run; each run i
+is therefore reset on its own (``env.reset_at(i)``) right after seeding with ``seed + i``.
 """
 
 from __future__ import annotations
@@ -25,6 +33,9 @@ from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import EVAL_SEED, load_run, policy_for
 
 STEP_SECONDS = 0.05  # give_way's world dt
+X_GOAL = 2.0  # the authors' thresholds: robot 1 to x >= 2, robot 2 to x <= -2
+X_SPAN = 8.0  # the sum of both distances at the spawn (4 + 4): completion 0 there
+STAND_IN = "hetmarl's stand-in for a real robot (a control delay and velocity-estimate noise in VMAS), not the paper's RoboMaster S1 robots"
 
 
 @dataclass(frozen=True)
@@ -47,12 +58,17 @@ class Deployment:
     times: torch.Tensor
     """``[T]`` seconds."""
     completion: torch.Tensor
-    """``[runs, T]`` task completion in [.., 1]."""
+    """``[runs, T]`` task completion in [.., 1] (the authors' measure, see the module docstring)."""
     completed_at: list[float | None]
-    """Per run: seconds until both robots were on their goals, or None."""
+    """Per run: seconds until completion first reached 1, or None."""
 
     def completed_within(self, seconds: float) -> int:
         return sum(t is not None and t <= seconds for t in self.completed_at)
+
+
+def completion(x1: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
+    """The authors' task completion from robot 1's (agent_0) and robot 2's (agent_1) x."""
+    return 1 - ((x1 - X_GOAL).clamp(max=0).abs() + (x2 + X_GOAL).clamp(min=0).abs()) / X_SPAN
 
 
 def deploy(
@@ -74,23 +90,25 @@ def deploy(
     model = policy_for(cfg, state, env)
     steps = int(round(seconds / STEP_SECONDS))
 
-    def distances() -> torch.Tensor:
-        return torch.stack([torch.linalg.vector_norm(a.state.pos - a.goal.state.pos, dim=-1) for a in env.agents]).sum(0)
+    def now() -> torch.Tensor:
+        return completion(env.agents[0].state.pos[:, 0], env.agents[1].state.pos[:, 0])
 
     env.seed(seed)
     obs = env.reset()
-    start = distances()
-    completion = [torch.zeros(runs)]
+    for i in range(runs):  # one reset per run: its own spawn noise (see the module docstring)
+        env.seed(seed + i)
+        obs = env.reset_at(i)
+    curve = [now()]
     done_at = torch.full((runs,), -1, dtype=torch.long)
     with torch.no_grad():
         for t in range(1, steps + 1):
-            obs, _, _, success, _ = env.step(model(obs)[0])
-            completion.append(1 - distances() / start)
-            newly = success & (done_at < 0)
+            obs = env.step(model(obs)[0])[0]
+            curve.append(now())
+            newly = (curve[-1] >= 1.0) & (done_at < 0)
             done_at[newly] = t
     times = torch.arange(steps + 1) * STEP_SECONDS
     completed_at = [float(t * STEP_SECONDS) if t >= 0 else None for t in done_at.tolist()]
-    return Deployment(str(run_dir), cfg.model.name, conditions, times, torch.stack(completion, dim=1), completed_at)
+    return Deployment(str(run_dir), cfg.model.name, conditions, times, torch.stack(curve, dim=1), completed_at)
 
 
 def plot_deployments(deployments: list[Deployment], out: str | Path, seconds: float = 60.0) -> Path:

@@ -1,35 +1,41 @@
 """Deployment-noise sweep: normalised reward of trained teams against observation noise (paper Fig. 5).
 
-Every run is evaluated (``hetmarl.evaluate.evaluate``: deterministic mean actions, the same
-seeded episodes at every level) under U(-s, s) noise on every observation component, for each
-level s. Rewards are normalised per sweep:
+Every run is evaluated (``hetmarl.evaluate.evaluate``, the same seeded episodes at every level)
+under U(-s, s) noise on every observation component, for each level s. Actions are **sampled**
+from the policy by default, as the authors' resilience script did (exploration on);
+``deterministic=True`` plays the mean action instead. Rewards are normalised by one fixed map:
 
-    normalised = (r - r_random) / (r_best - r_random)
+    normalised = (r - r_random) / (r_ref - r_random)
 
-1 is the best noise-free team among the runs (the largest reward_mean at noise 0), 0 a random
-team (uniform random actions over the whole action range, played in the same environment on the
-same seeded episodes). Standard deviations scale by the same ``1 / (r_best - r_random)``.
+0 is a uniform-random team and 1 the scenario's scripted reference team
+(``hetmarl.analysis.references``), both played without noise on the same episodes; the map does
+not depend on the runs compared. Scenarios without a script fall back to 1 = the best noise-free
+run among those compared (``NoiseSweep.reference`` says which map was used). Standard deviations
+scale by the same ``1 / (r_ref - r_random)``.
 """
 
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
+from hetmarl.analysis.references import random_team_reward, reference_reward
 from hetmarl.checkpoint import atomic_write_text
-from hetmarl.config import EnvConfig
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import EVAL_SEED, evaluate, load_run
 
-COLUMNS = ("run", "model", "scenario", "noise", "reward_mean", "reward_std", "success", "normalised_mean", "normalised_std", "episodes")
+COLUMNS = (
+    "run", "model", "scenario", "noise", "reward_mean", "reward_std", "success", "normalised_mean", "normalised_std", "episodes",
+    "actions", "reference", "r_random", "r_ref",
+)  # fmt: skip
+"""The last four are the same on every row: they make each CSV say how it was measured."""
+BEST_RUN = "best noise-free run among those compared (no script for this scenario)"
 
 
 def parse_levels(text: str) -> list[float]:
@@ -52,50 +58,23 @@ def parse_levels(text: str) -> list[float]:
     return [float(s) for s in np.linspace(start, stop, n)]
 
 
-def _span(r_random: float, r_best: float) -> float:
-    span = r_best - r_random
+def _span(r_random: float, r_ref: float) -> float:
+    span = r_ref - r_random
     if not span > 0:
         raise HetmarlError(
-            f"cannot normalise: the best noise-free team's reward {r_best:.4g} is not above the random team's {r_random:.4g}; "
+            f"cannot normalise: the reference team's reward {r_ref:.4g} is not above the random team's {r_random:.4g}; "
             "train the runs longer or compare other runs"
         )
     return span
 
 
-def normalise(r, r_random: float, r_best: float):
-    """``(r - r_random) / (r_best - r_random)``: 1 = best noise-free team, 0 = random team.
+def normalise(r, r_random: float, r_ref: float):
+    """``(r - r_random) / (r_ref - r_random)``: 1 = the reference team, 0 = the random team.
 
-    ``r`` a number or an array; HetmarlError when ``r_best <= r_random`` (no scale to measure on).
+    ``r`` a number or an array; HetmarlError when ``r_ref <= r_random`` (no scale to measure on).
     """
-    out = (np.asarray(r, dtype=np.float64) - r_random) / _span(r_random, r_best)
+    out = (np.asarray(r, dtype=np.float64) - r_random) / _span(r_random, r_ref)
     return float(out) if out.ndim == 0 else out
-
-
-class RandomTeam(torch.nn.Module):
-    """Uniform random actions over the whole normalised range [-1, 1], ignoring the observation."""
-
-    def __init__(self, act_dim: int, generator: torch.Generator):
-        super().__init__()
-        self.act_dim, self.generator = act_dim, generator
-
-    def forward(self, obs: torch.Tensor):
-        shape = (*obs.shape[:-1], self.act_dim)
-        # Returned as the "mean" so that ``collect(deterministic=True)`` plays it as the action.
-        action = 2 * torch.rand(shape, generator=self.generator, device=obs.device) - 1
-        return action, torch.zeros_like(action), torch.zeros(shape[:-1], device=obs.device)
-
-
-def random_team_reward(env_cfg: EnvConfig, episodes: int, seed: int = EVAL_SEED, device: str = "cpu") -> tuple[float, float]:
-    """(mean, std) per-agent episode return of a random team on the episodes ``evaluate`` plays."""
-    # Seeded exactly like evaluate(): the same initial states. Noise is irrelevant to a team
-    # that ignores its observations, so it is off.
-    from hetmarl.evaluate import play
-
-    generator = torch.Generator(device=device).manual_seed(seed)
-    quiet = dataclasses.replace(env_cfg, obs_noise=0.0)
-    stats = play(quiet, lambda env: RandomTeam(env.act_dim, generator), episodes, seed, True, device)
-    returns = stats.returns.mean(-1)
-    return float(returns.mean()), float(returns.std()) if len(returns) > 1 else 0.0
 
 
 @dataclass
@@ -105,11 +84,17 @@ class NoiseSweep:
     rows: list[dict]
     """One dict per (run, level) with the keys of ``COLUMNS``."""
     r_random: float
-    r_best: float
-    best_run: str
-    """The run whose noise-free reward defines 1."""
+    r_ref: float
+    reference: str
+    """What defines 1: a script (``script: ...``) or, without one, the best noise-free run."""
+    deterministic: bool = False
+    """True: mean actions; False: actions sampled from the policy (the authors' way)."""
     normalisable: bool = True
-    """False when no run beat the random team (only with ``strict=False``)."""
+    """False when the reference did not beat the random team (only with ``strict=False``)."""
+
+    @property
+    def actions(self) -> str:
+        return "mean" if self.deterministic else "sampled"
 
 
 def _check_same_env(run_dirs, configs) -> None:
@@ -132,11 +117,13 @@ def noise_sweep(
     device: str = "cpu",
     progress: bool = False,
     strict: bool = True,
+    deterministic: bool = False,
 ) -> NoiseSweep:
     """Evaluate every run at every noise level and normalise (see the module docstring).
 
-    ``strict=False``: when no run beats the random team there is no scale to normalise on; the
-    normalised columns are then NaN (``NoiseSweep.normalisable`` is False) instead of an error.
+    ``strict=False``: when the reference does not beat the random team there is no scale to
+    normalise on; the normalised columns are then NaN (``NoiseSweep.normalisable`` is False)
+    instead of an error.
     """
     from hetmarl.analysis import common_scenario
 
@@ -151,19 +138,22 @@ def noise_sweep(
     scenario = common_scenario(run_dirs, configs)
     _check_same_env(run_dirs, configs)
 
+    scripted = reference_reward(configs[0].env, episodes, seed, device)
     grid = [(d, s) for d in run_dirs for s in levels]
-    grid += [(d, 0.0) for d in run_dirs if 0.0 not in levels]  # the reference needs noise 0
+    if scripted is None:
+        grid += [(d, 0.0) for d in run_dirs if 0.0 not in levels]  # the fallback reference needs noise 0
     results = {}
     for d, s in tqdm(grid, desc="noise-sweep", unit="eval", disable=not progress, leave=False):
-        results[d, s] = evaluate(d, episodes, s, True, checkpoint, seed, device)
-    best_run = max(run_dirs, key=lambda d: results[d, 0.0]["reward_mean"])
-    r_best = results[best_run, 0.0]["reward_mean"]
-    r_random, _ = random_team_reward(configs[0].env, episodes, seed, device)
-    normalisable = r_best > r_random
-    if strict or normalisable:
-        span = _span(r_random, r_best)  # raises when the best run is no better than random
+        results[d, s] = evaluate(d, episodes, s, deterministic, checkpoint, seed, device)
+    if scripted is not None:
+        r_ref, reference = scripted
     else:
-        span = math.nan
+        best_run = max(run_dirs, key=lambda d: results[d, 0.0]["reward_mean"])
+        r_ref, reference = results[best_run, 0.0]["reward_mean"], f"{BEST_RUN}: {best_run}"
+    r_random, _ = random_team_reward(configs[0].env, episodes, seed, device)
+    normalisable = r_ref > r_random
+    span = _span(r_random, r_ref) if strict or normalisable else math.nan  # raises when strict and unnormalisable
+    actions = "mean" if deterministic else "sampled"
 
     rows = []
     for d, cfg in zip(run_dirs, configs):
@@ -178,12 +168,16 @@ def noise_sweep(
                     "reward_mean": r["reward_mean"],
                     "reward_std": r["reward_std"],
                     "success": r["success"],
-                    "normalised_mean": normalise(r["reward_mean"], r_random, r_best) if normalisable else math.nan,
+                    "normalised_mean": normalise(r["reward_mean"], r_random, r_ref) if normalisable else math.nan,
                     "normalised_std": r["reward_std"] / span,
                     "episodes": r["episodes"],
+                    "actions": actions,
+                    "reference": reference,
+                    "r_random": r_random,
+                    "r_ref": r_ref,
                 }
             )
-    return NoiseSweep(scenario, levels, rows, r_random, r_best, best_run, normalisable)
+    return NoiseSweep(scenario, levels, rows, r_random, r_ref, reference, deterministic, normalisable)
 
 
 def model_curves(sweep: NoiseSweep) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:

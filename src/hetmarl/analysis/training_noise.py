@@ -15,12 +15,18 @@ from hetmarl.evaluate import load_run
 from hetmarl.logger import read_metrics
 
 
-def final_success(run_dir: str | Path, window: int = 5) -> float:
+def final_mean(run_dir: str | Path, key: str, window: int = 5) -> float | None:
+    """Mean of a metrics.csv column over the last ``window`` iterations; None when the run has none."""
     rows = read_metrics(Path(run_dir) / "metrics.csv")
-    values = [r["rollout/success"] for r in rows[-window:] if not math.isnan(r["rollout/success"])]
-    if not values:
+    values = [r[key] for r in rows[-window:] if key in r and not math.isnan(r[key])]
+    return sum(values) / len(values) if values else None
+
+
+def final_success(run_dir: str | Path, window: int = 5) -> float:
+    value = final_mean(run_dir, "rollout/success", window)
+    if value is None:
         raise HetmarlError(f"run {str(run_dir)!r} has no success metric (its scenario defines none)")
-    return sum(values) / len(values)
+    return value
 
 
 def success_by_noise(run_dirs: list[str | Path], window: int = 5) -> list[dict]:

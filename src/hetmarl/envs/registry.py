@@ -1,6 +1,6 @@
 """Scenarios with built-in paper defaults.
 
-Any VMAS scenario can be trained by name; the four of the paper come with the settings of the
+Any VMAS scenario can be trained by name; the paper's come with the settings of the
 original runs (episode length, kwargs, training noise), a declared observation layout and a
 success signal. Add a scenario here by adding one ``ScenarioSpec``.
 """
@@ -14,11 +14,15 @@ from typing import Any
 @dataclass(frozen=True)
 class ScenarioSpec:
     name: str
-    """VMAS scenario name."""
+    """Scenario name: a VMAS scenario file, or a hetmarl scenario named by ``factory``."""
     paper: str
     """Where the paper uses it."""
     max_steps: int
     """Episode length of the original runs."""
+    factory: str | None = None
+    """hetmarl scenario class that builds this scenario, as ``"module:Class"`` (a subclass of
+    the VMAS scenario it changes, in ``hetmarl.envs.scenarios``); None: VMAS's own scenario of
+    this name."""
     kwargs: dict = field(default_factory=dict)
     """Scenario kwargs of the original runs (on top of VMAS's own defaults)."""
     obs_noise: float = 0.0
@@ -27,10 +31,20 @@ class ScenarioSpec:
     """Absolute position inside each agent's observation."""
     vel_slice: tuple[int, int] = (2, 4)
     """Absolute velocity inside each agent's observation."""
+    pos_node_feature: bool = False
+    """Whether a copy of the absolute position stays in the node features (with its own noise).
+    On where the paper's robots observed their position (give_way: VMAS <= 1.3.3 emitted
+    [pos, vel, pos]; 1.5.2 emits [pos, vel], and the model strips the first copy for the edges)."""
     success: str | None = None
     """Success signal: 'goal_reached' (scenario attribute), 'passed' (info key) or None."""
     episode_metrics: tuple[str, ...] = ()
     """Per-step info entries summed over each episode and logged as ``rollout/<name>``."""
+    success_metrics: tuple[str, ...] = ()
+    """Per-step info entries summed over each episode like ``episode_metrics`` but averaged over
+    the successful episodes only (NaN when none succeeded): values a scenario reports on the step
+    of success, e.g. the rod's orientation when it crosses."""
+    departures: tuple[str, ...] = ()
+    """How and why the built-in defaults depart from VMAS 1.5.2's (shown by ``hetmarl scenarios``)."""
     eval_rounds: int = 1
     """Seeded resets an evaluation spreads its episodes over. Some scenarios draw randomness once
     per reset for the whole batch (het_mass its masses, give_way its spawn noise); several
@@ -54,20 +68,81 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             paper="Scenario B (Fig. 4, 8): corridor where one robot must give way",
             max_steps=500,
             # The original training script: final_reward 0.005 and observation noise 0.05.
-            kwargs={"final_reward": 0.005, "mirror_passage": False},
+            # Appendix B: collisions between the robots cost from the start (the deployed run
+            # used -0.1); collisions at the recesses come later, with the curriculum.
+            kwargs={"final_reward": 0.005, "mirror_passage": False, "agent_collision_penalty": -0.1},
             obs_noise=0.05,
+            pos_node_feature=True,
             success="goal_reached",
             eval_rounds=4,
             episode_metrics=("pos_rew", "final_rew", "agent_collision_rew", "obstacle_collision_rew"),
             fast={"train.iterations": 80},
         ),
         ScenarioSpec(
+            name="give_way_paper",
+            factory="hetmarl.envs.scenarios:GiveWay",
+            paper="Scenario B as Fig. 4 trained it: the paper-era (VMAS aamas, 2022-10) give_way",
+            max_steps=200,
+            kwargs={
+                "pos_shaping_factor": 100.0,
+                "final_reward": 200.0,
+                "done_on_completion": True,
+                "v_range": 1.0,
+                "a_range": 2.0,
+                "linear_friction": 0.0,
+                "min_input_norm": 0.0,
+                "dt": 0.1,
+                "drag": 0.1,
+                "agent_mass": 2.0,
+                "agent_radius": 0.175,
+                "controller_params": [4.0, 1.25, 0.001],
+                "mirror_passage": True,
+            },
+            pos_node_feature=True,
+            success="goal_reached",
+            eval_rounds=4,
+            episode_metrics=("pos_rew", "final_rew", "agent_collision_rew", "obstacle_collision_rew"),
+            # One paper iteration was one 30 000-frame batch, as the fast preset's; Fig. 4 ran 300.
+            fast={"train.iterations": 300},
+            departures=(
+                "pos_shaping_factor 100, final_reward 200, done_on_completion: the paper-era reward, "
+                "shaping x100 and a 200 bonus paid once, as the episode ends when both robots are on "
+                "their goals; a scripted give-way scores about 1045 per agent, hence Fig. 4's "
+                "'reward > 700' (per agent: VMAS's RLlib wrapper averaged the agents' rewards)",
+                "v_range 1, a_range 2, linear_friction 0, drag 0.1, dt 0.1, agent_mass 2, "
+                "agent_radius 0.175, controller_params [4, 1.25, 0.001], min_input_norm 0: the "
+                "paper-era robots (1.5.2's are tuned for the real ones: 0.5 m/s, force 1.1, friction "
+                "0.1, no drag, dt 0.05, mass 1, radius 0.16, PID [2, 6, 0.002], a 0.08 dead zone); "
+                "the scripted give-way takes about 100 steps instead of about 280",
+                "mirror_passage: two recesses, as the paper describes; 200-step episodes and no training noise, as Fig. 4 was trained",
+                "kept from 1.5.2: the map (recesses 0.48 deep and goals 0.225 from the end walls; "
+                "paper-era 0.4 and 0.15), the +-0.02 spawn noise, and success as both robots on "
+                "their goals at once (the paper-era reward counted each goal once reached)",
+            ),
+        ),
+        ScenarioSpec(
             name="joint_passage_size",
+            factory="hetmarl.envs.scenarios:JointPassageSize",
             paper="Fig. 6: two robots of different sizes joined by a rod cross two gaps",
             max_steps=300,
+            kwargs={
+                "collision_reward": -0.1,
+                "use_vel_controller": True,
+                "u_range": 0.5,
+                "wall_collision_all_agents": True,
+            },
             success="passed",
             episode_metrics=("pos_rew", "rot_rew", "collision_rew"),
+            success_metrics=("crossing_rot",),
             fast={"train.iterations": 150},
+            departures=(
+                "collision_reward -0.1: the authors' script (1.5.2's 0 leaves nothing to deter a vertical crossing)",
+                "use_vel_controller with u_range 0.5: the paper-era robots were velocity-controlled at 0.5 (1.5.2: raw forces, range 1)",
+                "wall_collision_all_agents: every robot's wall contacts cost, as in the paper-era "
+                "code (1.5.2 counts only the last robot's)",
+                "plain VMAS 1.5.2: --set env.kwargs.collision_reward=0 --set env.kwargs.use_vel_controller=false "
+                "--set env.kwargs.u_range=1 --set env.kwargs.wall_collision_all_agents=false",
+            ),
         ),
         ScenarioSpec(
             name="joint_passage",
@@ -99,6 +174,7 @@ def scenario_defaults(name: str, preset: str) -> dict[str, Any]:
         "env.obs_noise": spec.obs_noise,
         "env.pos_slice": list(spec.pos_slice),
         "env.vel_slice": list(spec.vel_slice),
+        "env.pos_node_feature": spec.pos_node_feature,
     }
     defaults.update({f"env.kwargs.{k}": v for k, v in spec.kwargs.items()})
     if preset == "fast":

@@ -1,15 +1,17 @@
 """TeamEnv: a batch of VMAS worlds seen as tensors ``[envs, agents, ...]``.
 
-This is the only module that imports ``vmas``. It owns what sits between the simulator and a
-learner: checked scenario kwargs, the observation layout, observation noise (added here, once,
-so that it reaches the GNN's edge features exactly as sensor noise would on a robot), action
-scaling, and a per-environment success signal.
+This module and ``scenarios.py`` (hetmarl's own scenarios) are the only ones that import
+``vmas``. It owns what sits between the simulator and a learner: checked scenario kwargs, the
+observation layout, observation noise (added here, once, so that it reaches the GNN's edge
+features exactly as sensor noise would on a robot), action scaling, and a per-environment
+success signal.
 """
 
 from __future__ import annotations
 
 import functools
 import importlib
+import inspect
 import os
 import re
 import warnings
@@ -19,7 +21,7 @@ from pathlib import Path
 import torch
 
 from hetmarl.config import EnvConfig
-from hetmarl.envs.registry import spec_for
+from hetmarl.envs.registry import SCENARIOS, spec_for
 from hetmarl.errors import HetmarlError
 
 
@@ -54,17 +56,41 @@ def available_scenarios() -> dict[str, Path]:
     return dict(sorted(found.items()))
 
 
+def scenario_class(name: str) -> type | None:
+    """The hetmarl scenario class the registry names for ``name`` (None: VMAS's own scenario)."""
+    factory = spec_for(name).factory
+    if factory is None:
+        return None
+    module, _, attr = factory.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
 @functools.cache
 def scenario_kwarg_names(name: str) -> tuple[str, ...]:
-    """Keyword arguments a scenario reads (VMAS itself only warns on unknown ones)."""
-    source = available_scenarios()[name].read_text()
-    return tuple(sorted(set(re.findall(r"kwargs\.(?:pop|get)\(\s*[\"'](\w+)[\"']", source))))
+    """Keyword arguments a scenario reads (VMAS itself only warns on unknown ones).
+
+    For a hetmarl scenario class: those its own source reads plus those of the VMAS scenario it
+    subclasses (every class up its inheritance chain).
+    """
+    cls = scenario_class(name)
+    if cls is None:
+        sources = [available_scenarios()[name].read_text()]
+    else:
+        from vmas.simulator.scenario import BaseScenario  # its docstring's example kwargs are no one's
+
+        chain = cls.__mro__[: cls.__mro__.index(BaseScenario)]
+        sources = [inspect.getsource(c) for c in chain]
+    names = set()
+    for source in sources:
+        names.update(re.findall(r"kwargs\.(?:pop|get)\(\s*[\"'](\w+)[\"']", source))
+    return tuple(sorted(names))
 
 
 def check_scenario(name: str, kwargs: dict) -> None:
     scenarios = available_scenarios()
-    if name not in scenarios:
-        raise HetmarlError(f"unknown scenario {name!r}; VMAS has: {', '.join(scenarios)}")
+    if name not in scenarios and scenario_class(name) is None:
+        ours = [s.name for s in SCENARIOS.values() if s.factory is not None and s.name not in scenarios]
+        raise HetmarlError(f"unknown scenario {name!r}; hetmarl adds: {', '.join(ours)}; VMAS has: {', '.join(scenarios)}")
     valid = scenario_kwarg_names(name)
     for key in kwargs:
         if key not in valid:
@@ -74,7 +100,8 @@ def check_scenario(name: str, kwargs: dict) -> None:
 class TeamEnv:
     """``num_envs`` copies of one scenario, stepped together.
 
-    Observations are ``[E, A, obs_dim]`` (zero-padded if agents differ), actions ``[E, A,
+    Observations are ``[E, A, obs_dim]`` (zero-padded if agents differ; with
+    ``pos_node_feature`` a copy of the position is appended last), actions ``[E, A,
     act_dim]`` in the policy's normalised units (clamped to [-1, 1], then scaled by each agent's
     ``u_range``), rewards ``[E, A]``.
     """
@@ -89,10 +116,11 @@ class TeamEnv:
         self.device = torch.device(device)
         self.obs_noise = float(cfg.obs_noise or 0.0)
         self.vel_noise = float(cfg.vel_noise)
+        cls = scenario_class(cfg.scenario)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # VMAS warns about gym spaces; kwargs are checked above
             self.env = vmas.make_env(
-                scenario=cfg.scenario,
+                scenario=cfg.scenario if cls is None else cls(),
                 num_envs=num_envs,
                 device=self.device,
                 continuous_actions=True,
@@ -105,7 +133,10 @@ class TeamEnv:
         self.n_agents = len(self.agents)
         self.obs_sizes = [int(self.env.observation_space[i].shape[0]) for i in range(self.n_agents)]
         self.act_sizes = [self.env.get_agent_action_size(a) for a in self.agents]
-        self.obs_dim, self.act_dim = max(self.obs_sizes), max(self.act_sizes)
+        self.sim_obs_dim, self.act_dim = max(self.obs_sizes), max(self.act_sizes)
+        self.pos_node_feature = self.spec.pos_node_feature if cfg.pos_node_feature is None else bool(cfg.pos_node_feature)
+        # The position copy goes last, after the (zero-padded) simulator observation.
+        self.obs_dim = self.sim_obs_dim + (2 if self.pos_node_feature else 0)
         self.u_range = torch.zeros(self.n_agents, self.act_dim, device=self.device)
         for i, agent in enumerate(self.agents):
             self.u_range[i, : self.act_sizes[i]] = torch.as_tensor(agent.u_range, dtype=torch.float32)
@@ -163,7 +194,8 @@ class TeamEnv:
         if self.spec.success == "passed":
             # joint_passage*'s done() is wrong when batched (true only when every env is done).
             terminated = torch.zeros_like(terminated)
-        extras = {k: infos[0][k].reshape(self.num_envs).float() for k in self.spec.episode_metrics}
+        metrics = (*self.spec.episode_metrics, *self.spec.success_metrics)
+        extras = {k: infos[0][k].reshape(self.num_envs).float() for k in metrics}
         return self._observe(obs), reward, terminated.bool(), success, extras
 
     def _success(self, infos) -> torch.Tensor | None:
@@ -177,6 +209,8 @@ class TeamEnv:
         obs = torch.zeros(self.num_envs, self.n_agents, self.obs_dim, device=self.device)
         for i, o in enumerate(obs_list):
             obs[:, i, : self.obs_sizes[i]] = o
+        if self.pos_node_feature:  # a clean copy: the noise below then perturbs it independently
+            obs[..., self.sim_obs_dim :] = obs[..., self.pos_slice]
         if self.obs_noise > 0:
             noise = torch.rand(obs.shape, generator=self.noise_gen, device=self.device)
             obs = obs + (2 * noise - 1) * self.obs_noise
