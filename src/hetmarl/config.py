@@ -48,10 +48,9 @@ class EnvConfig:
     vel_slice: list | None = None
     """[start, stop) of the absolute velocity in an agent's observation. None: declared layout."""
     pos_node_feature: bool | None = None
-    """Append a copy of the absolute position to each agent's node features, with its own
-    independent observation noise (VMAS <= 1.3.3's give_way emitted [pos, vel, pos], so the
-    paper's robots saw their own position). The team is then translation invariant in its edges
-    only. None: the scenario's declared default (on for give_way, off elsewhere)."""
+    """Append a copy of the absolute position to the node features, with its own observation
+    noise (VMAS <= 1.3.3's give_way emitted [pos, vel, pos]); translation invariance then holds
+    for the edges only. None: the scenario's default (on for give_way, off elsewhere)."""
 
 
 @dataclass
@@ -64,12 +63,11 @@ class ModelConfig:
     encoder_layers: int = 1
     """Layers of the observation encoder (observation -> z_i)."""
     message_layers: int = 1
-    """Layers of the message network phi(z_j || eps(e_ij)). With 1, phi is linear and the sum
-    over neighbours is taken before it (exact, and about 2x cheaper)."""
+    """Layers of the message network phi(z_j || eps(e_ij)); with 1 (linear) the sum over
+    neighbours is taken first, which is exact and cheaper."""
     edge_layers: int = 1
-    """Layers of the nonlinear edge encoder eps applied to the five edge features (relative
-    position, distance, relative velocity) before the message network, as in the authors'
-    model. 0: the raw edge features go into phi."""
+    """Layers of the nonlinear edge encoder eps of the five edge features (relative position,
+    distance, relative velocity), as in the authors' model. 0: raw edge features into phi."""
     edge_hidden: int = 32
     """Width of the edge encoder (the authors' 32)."""
     head_layers: int = 1

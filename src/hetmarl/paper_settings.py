@@ -36,19 +36,18 @@ ITERATIONS = {
     # give_way_paper: 150 fast iterations = 4.5 M frames, half the ~9 M frames GPPO needed in the
     # paper (a paper iteration of give_way was 30 000 frames, as is a fast one): what fits a 2-core
     # machine; the report says when GPPO has not solved the task within it. give_way: 120
-    # iterations, 3 seeds, which also measure learning with the position copy (README).
+    # iterations (HetGPPO needed 62 and 86 before the position copy, README).
     # joint_passage: 40 iterations (its simulator step takes 76 ms, see docs/reproduce.md).
     "quick": {"het_mass": 40, "give_way": 120, "give_way_paper": 150, "joint_passage_size": 100, "joint_passage": 40},
     # give_way_paper: the authors' Fig. 4 script stopped at 300 iterations.
     "paper": {"het_mass": 300, "give_way": 400, "give_way_paper": 300, "joint_passage_size": 800, "joint_passage": 1000},
 }
-_GW_SEEDS = {"smoke": [0], "quick": [0, 1], "paper": list(range(10))}  # Fig. 4: 10 runs
+_GW_SEEDS = {"smoke": [0], "quick": [0], "paper": list(range(10))}  # Fig. 4: 10 runs
 SEEDS = {
     scale: {
         "het_mass": [0],
-        # Only Fig. 8 trains 1.5.2's give_way, and it deploys one model of each kind (the first seed),
-        # as the paper did; the quick scale trains 3 seeds to measure learning speed too.
-        "give_way": {"smoke": [0], "quick": [0, 1, 2], "paper": [0]}[scale],
+        # Only Fig. 8 trains 1.5.2's give_way, and it deploys one model of each kind, as the paper did.
+        "give_way": [0],
         "give_way_paper": _GW_SEEDS[scale],
         "joint_passage_size": {"smoke": [0], "quick": [0], "paper": list(range(4))}[scale],
         "joint_passage": {"smoke": [0], "quick": [0], "paper": list(range(5))}[scale],
