@@ -1,5 +1,5 @@
 # Two commands do all the set-up (see README):
-#   make train   create .venv, install hetmarl (CPU PyTorch), train give_way with HetGPPO
+#   make train   create .venv, install hetmarl (CPU PyTorch), train HetGPPO on give_way_paper (Scenario B)
 #   make test    create .venv, install hetmarl + test tools, run ruff and the test suite
 PY ?= python3
 VENV := .venv
@@ -14,7 +14,7 @@ $(BIN)/hetmarl: pyproject.toml
 install: $(BIN)/hetmarl
 
 train: install
-	$(BIN)/hetmarl train give_way --model hetgppo
+	$(BIN)/hetmarl train give_way_paper --model hetgppo
 
 test: install
 	$(BIN)/ruff check src tests benchmarks

@@ -103,7 +103,8 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             eval_rounds=4,
             episode_metrics=("pos_rew", "final_rew", "agent_collision_rew", "obstacle_collision_rew"),
             # One paper iteration was one 30 000-frame batch, as the fast preset's; Fig. 4 ran 300.
-            fast={"train.iterations": 300},
+            # HetGPPO reached success 0.9 at fast iteration 47 (seed 0); 100 leave it time to settle.
+            fast={"train.iterations": 100},
             departures=(
                 "pos_shaping_factor 100, final_reward 200, done_on_completion: the paper-era reward, "
                 "shaping x100 and a 200 bonus paid once, as the episode ends when both robots are on "
