@@ -15,7 +15,9 @@ success rate of each continued iteration. The variants are the causes the settin
   this on only once the positional reward exceeds 8, which a stuck team never reaches);
 - ``epochs``: three times the gradient steps per iteration (24 epochs instead of 8);
 - ``no_clip``: no gradient-norm clipping (RLlib's default in the authors' runs);
-- ``lr``: a learning rate three times lower (3e-4 instead of 1e-3).
+- ``lr``: a learning rate three times lower (3e-4 instead of 1e-3);
+- ``mean_penalty``: a penalty of 0.01 on the squared pre-squash action mean, against a mean
+  saturated at the tanh bound (no gradient, clamped exploration).
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ VARIANTS = {
     "epochs": {"ppo.epochs": 24},
     "no_clip": {"ppo.max_grad_norm": None},
     "lr": {"ppo.lr": 3e-4},
+    "mean_penalty": {"ppo.mean_penalty": 0.01},
 }
 
 

@@ -69,7 +69,7 @@ class ModelConfig:
     """Layers of the nonlinear edge encoder eps of the five edge features (relative position,
     distance, relative velocity), as in the authors' model. 0: raw edge features into phi."""
     edge_hidden: int = 32
-    """Width of the edge encoder (the authors' 32)."""
+    """Width of the edge encoder (the authors')."""
     head_layers: int = 1
     """Hidden layers of each decoder (policy and value) after the GNN."""
     activation: str = "tanh"
@@ -77,8 +77,7 @@ class ModelConfig:
     aggregation: str = "sum"
     """How messages from the neighbourhood are combined: sum or mean."""
     init_std: float = 1.0
-    """Initial action standard deviation, in units of each agent's action range. 1.0 explores
-    the whole range; with 0.5, HetGPPO on give_way stalled with one robot pinned in the recess."""
+    """Initial action std, in units of each agent's action range (1.0 explores all of it)."""
 
 
 @dataclass
@@ -99,6 +98,9 @@ class PPOConfig:
     """GAE lambda."""
     entropy_coeff: float = 0.0
     """Entropy bonus coefficient."""
+    mean_penalty: float = 0.0
+    """Penalty on the squared pre-squash action mean, against a tanh mean stuck at its bounds
+    (docs/give_way_plateau.md); 0: off."""
     kl_coeff: float = 0.01
     """Initial coefficient of the KL penalty, adapted toward ``kl_target`` after each iteration."""
     kl_target: float = 0.01
@@ -185,7 +187,7 @@ class Config:
         _in_unit("ppo.gamma", p.gamma)
         _in_unit("ppo.gae_lambda", p.gae_lambda)
         _in_open_unit("ppo.lr", p.lr, upper=1.0)
-        for key in ("entropy_coeff", "kl_coeff", "vf_coeff"):
+        for key in ("entropy_coeff", "kl_coeff", "vf_coeff", "mean_penalty"):
             _non_negative(f"ppo.{key}", getattr(p, key))
         _in_open_unit("ppo.kl_target", p.kl_target, upper=math.inf)
         if p.max_grad_norm is not None:

@@ -66,6 +66,11 @@ def ppo_loss(model, mb: Batch, cfg: PPOConfig, kl_coeff: float):
     value_loss = (value - mb.returns).pow(2).mean()
     entropy = D.entropy(log_std).mean()
     loss = policy_loss + kl_coeff * kl + cfg.vf_coeff * value_loss - cfg.entropy_coeff * entropy
+    if cfg.mean_penalty > 0:
+        # atanh undoes the model's squashing, so the penalty's gradient does not vanish where the
+        # mean sits at its bound (clamped just short of +-1, where atanh is infinite).
+        pre_squash = torch.atanh(mean.clamp(-1 + 1e-6, 1 - 1e-6))
+        loss = loss + cfg.mean_penalty * pre_squash.pow(2).mean()
     with torch.no_grad():
         clip_frac = ((ratio - 1).abs() > cfg.clip).float().mean()
     stats = {"policy_loss": policy_loss, "value_loss": value_loss, "kl": kl, "entropy": entropy, "clip_frac": clip_frac}

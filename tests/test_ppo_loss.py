@@ -1,0 +1,37 @@
+"""The PPO loss's optional terms do what their config says."""
+
+import dataclasses
+
+import torch
+
+from hetmarl.config import PPOConfig
+from hetmarl.ppo.update import Batch, ppo_loss
+
+
+class Saturated(torch.nn.Module):
+    """A policy whose pre-squash mean is one parameter, far into tanh's flat region."""
+
+    def __init__(self):
+        super().__init__()
+        self.pre = torch.nn.Parameter(torch.tensor(4.0))
+
+    def forward(self, obs):
+        mean = torch.tanh(self.pre).expand(*obs.shape[:-1], 1)
+        return mean, torch.zeros_like(mean), torch.zeros(obs.shape[:-1])
+
+
+def batch(n=16):
+    obs = torch.zeros(n, 2, 3)
+    zeros = torch.zeros(n, 2, 1)
+    return Batch(obs, zeros, torch.zeros(n, 2), zeros + torch.tanh(torch.tensor(4.0)), zeros, torch.zeros(n, 2), torch.zeros(n, 2))
+
+
+def test_mean_penalty_pulls_a_saturated_mean_back_with_a_gradient_that_does_not_vanish():
+    model = Saturated()
+    off, _ = ppo_loss(model, batch(), PPOConfig(), kl_coeff=0.0)
+    on, _ = ppo_loss(model, batch(), dataclasses.replace(PPOConfig(), mean_penalty=0.01), kl_coeff=0.0)
+    (grad_off,) = torch.autograd.grad(off, model.pre)
+    (grad_on,) = torch.autograd.grad(on, model.pre)
+    assert on > off
+    # d/dpre of 0.01 * pre^2 is 0.08 at pre = 4, although tanh'(4) is only 0.0013.
+    torch.testing.assert_close(grad_on - grad_off, torch.tensor(0.08), rtol=1e-3, atol=1e-5)
