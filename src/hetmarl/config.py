@@ -66,8 +66,7 @@ class ModelConfig:
     """Layers of the message network phi(z_j || eps(e_ij)); with 1 (linear) the sum over
     neighbours is taken first, which is exact and cheaper."""
     edge_layers: int = 1
-    """Layers of the nonlinear edge encoder eps of the five edge features (relative position,
-    distance, relative velocity), as in the authors' model. 0: raw edge features into phi."""
+    """Layers of the nonlinear encoder eps of the 5 edge features (authors'); 0: raw into phi."""
     edge_hidden: int = 32
     """Width of the edge encoder (the authors')."""
     head_layers: int = 1
