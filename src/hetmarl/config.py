@@ -34,13 +34,12 @@ class EnvConfig:
     kwargs: dict = field(default_factory=dict)
     """Scenario keyword arguments, applied on top of the scenario's paper defaults."""
     max_steps: int | None = None
-    """Episode length (time-limit truncation, which bootstraps). None: the scenario's default."""
+    """Episode length (a time limit, which bootstraps). None: the scenario's default."""
     obs_noise: float | None = None
     """Training observation noise: U(-sigma, sigma) added to every observation component.
     None: the scenario's default (0 for most)."""
     vel_noise: float = 0.0
-    """Extra U(-sigma, sigma) noise on the velocity features only (noisy velocity estimates of a
-    real robot), on top of ``obs_noise``."""
+    """Extra U(-sigma, sigma) noise on the velocity features only (a robot's velocity estimates)."""
     comm_range: float | None = None
     """Communication range: agents farther apart exchange no messages. None: unlimited."""
     pos_slice: list | None = None
