@@ -219,13 +219,23 @@ def verdict_hetgppo_crosses(het_final: float) -> Verdict:
     return judge(het_final >= CROSS_MIN, crit)
 
 
+def _crossing_premise(het_final: float, crit: str) -> Verdict | None:
+    """Claims about how the passage is crossed need HetGPPO to cross it at all."""
+    if _missing(het_final):
+        return inconclusive("success not measured", crit)
+    if het_final < CROSS_MIN:
+        return inconclusive(f"HetGPPO does not cross (final success {het_final:.2f})", crit)
+    return None
+
+
 def verdict_gppo_never_crosses(het_final: float, gppo_best: float) -> Verdict:
     """'GPPO never crosses': judged only when HetGPPO crosses (else the task may just be unlearnt)."""
     crit = f"HetGPPO crosses (final success >= {CROSS_MIN:g}); then GPPO's best iteration below {NEVER_MAX:g}"
-    if _missing(het_final, gppo_best):
+    premise = _crossing_premise(het_final, crit)
+    if premise is not None:
+        return premise
+    if _missing(gppo_best):
         return inconclusive("success not measured", crit)
-    if het_final < CROSS_MIN:
-        return inconclusive(f"HetGPPO does not cross either (final success {het_final:.2f})", crit)
     return judge(gppo_best < NEVER_MAX, crit)
 
 
@@ -236,10 +246,9 @@ def verdict_crosses_horizontally(het_final: float, het_rot: float | None) -> Ver
     vertical, one robot after the other through the big gap).
     """
     crit = f"HetGPPO crosses (final success >= {CROSS_MIN:g}); then its rod-angle measure >= {HORIZONTAL_MIN:g} (+1 horizontal, 0 vertical)"
-    if _missing(het_final):
-        return inconclusive("success not measured", crit)
-    if het_final < CROSS_MIN:
-        return inconclusive(f"HetGPPO does not cross (final success {het_final:.2f})", crit)
+    premise = _crossing_premise(het_final, crit)
+    if premise is not None:
+        return premise
     if _missing(het_rot):
         return inconclusive("no rod-angle metric in metrics.csv", crit)
     return judge(het_rot >= HORIZONTAL_MIN, crit)

@@ -80,6 +80,10 @@ class MessagePassing(nn.Module):
     ):
         super().__init__()
         self.comm_range, self.aggregation = comm_range, aggregation
+        # Candidate senders of each receiver, built once: the other agents on a full graph (only
+        # the A(A-1) real edges are encoded), everyone (masked by range) otherwise.
+        senders = other_agents(n_agents) if comm_range is None else torch.arange(n_agents).expand(n_agents, n_agents).clone()
+        self.register_buffer("senders", senders, persistent=False)
         self.psi = AgentLinear(groups, n_agents, hidden, hidden)
         self.edge_encoder: nn.Module | None = None
         edge_out = EDGE_FEATURES
@@ -90,13 +94,10 @@ class MessagePassing(nn.Module):
         self.act = ACTIVATIONS[activation]()
 
     def forward(self, z: torch.Tensor, pos: torch.Tensor, vel: torch.Tensor) -> torch.Tensor:
-        n = z.shape[-2]
+        n, senders = z.shape[-2], self.senders
         if self.comm_range is None:
-            # Full graph: only the A(A-1) real edges are encoded (with two robots, half of A x A).
-            senders = other_agents(n, z.device)
             mask = torch.ones(*z.shape[:-2], n, max(n - 1, 0), dtype=z.dtype, device=z.device)
         else:
-            senders = torch.arange(n, device=z.device).expand(n, n)
             mask = neighbourhood(pos, self.comm_range).to(z.dtype)  # [..., i, j]
         count = mask.sum(dim=-1, keepdim=True)  # [..., i, 1] neighbours of i
         edges = self.encode_edges(pos, vel, senders)
