@@ -11,7 +11,7 @@ def add_experiment_commands(sub) -> None:
     from hetmarl.cli_analysis import add_analysis_commands
 
     add_analysis_commands(sub)
-    from hetmarl.sweep import add_sweep_commands
+    from hetmarl.cli_sweep import add_sweep_commands
 
     add_sweep_commands(sub)
     from hetmarl.cli_reproduce import add_reproduce_commands

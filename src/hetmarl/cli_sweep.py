@@ -1,0 +1,54 @@
+"""``hetmarl sweep FILE.yaml``: the command line of the sweep engine (``hetmarl.sweep``)."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+
+from hetmarl.sweep import RunOutcome, default_out_dir, expand, load_sweep, run_sweep
+
+
+def add_sweep_commands(sub) -> None:
+    p = sub.add_parser("sweep", help="train a grid of runs, resumably, on local worker processes or Ray")
+    p.add_argument("file", help="sweep YAML: name, scenario, preset, set, grid, seeds (see docs/sweeps.md)")
+    p.add_argument("--out", help="output directory (default runs/sweeps/NAME)")
+    p.add_argument("--workers", type=int, help="runs in parallel (default: usable cores)")
+    p.add_argument("--ray", metavar="local|auto|ADDRESS", help="run on Ray: start it here (local) or join a cluster")
+    p.set_defaults(func=_sweep)
+
+
+def _sweep(args) -> int:
+    spec = load_sweep(args.file)
+    runs = expand(spec)  # bad input fails here, before the first line of output
+    out = Path(args.out) if args.out else default_out_dir(spec)
+    start = time.monotonic()
+    seen: list[RunOutcome] = []
+    print(f"sweep {spec.name}: {len(runs)} runs in {out}", flush=True)
+
+    def report(o: RunOutcome) -> None:
+        seen.append(o)
+        print(f"[{len(seen)}] {describe(o)}", flush=True)
+
+    try:
+        outcomes = run_sweep(spec, out, args.workers, args.ray, report=report)
+    except KeyboardInterrupt:
+        print("hetmarl: sweep interrupted; runs in flight saved their last iteration; rerun the same command to continue", file=sys.stderr)
+        return 130
+    counts = {s: sum(o.status == s for o in outcomes) for s in ("done", "skipped", "failed")}
+    print(
+        f"sweep {spec.name}: {counts['done']} done, {counts['skipped']} skipped, {counts['failed']} failed "
+        f"of {len(outcomes)} runs in {time.monotonic() - start:.0f} s; summary: {out / 'summary.csv'}"
+    )
+    return 1 if counts["failed"] else 0
+
+
+def describe(o: RunOutcome) -> str:
+    if o.status == "failed":
+        return f"failed   {o.run_id}: {o.error}"
+    m = o.metrics
+    reward = f"reward {m['rollout/reward_mean']:.3f}" if "rollout/reward_mean" in m else "no metrics"
+    success = "" if math.isnan(m.get("rollout/success", math.nan)) else f"  success {m['rollout/success']:.2f}"
+    tail = "(finished earlier)" if o.status == "skipped" else f"{o.wall_s:.1f} s" + (" (resumed)" if o.resumed else "")
+    return f"{o.status:<8} {o.run_id}  {reward}{success}  {tail}"
