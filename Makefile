@@ -1,6 +1,6 @@
 # Two commands do all the set-up (see README):
 #   make train   create .venv, install hetmarl (CPU PyTorch), train HetGPPO on give_way_paper (Scenario B)
-#   make test    create .venv, install hetmarl + test tools, run ruff and the test suite
+#   make test    create .venv, install hetmarl + test tools, run ruff, the type check (mypy) and the test suite
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -18,6 +18,7 @@ train: install
 
 test: install
 	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/mypy
 	$(BIN)/pytest -q
 
 bench: install

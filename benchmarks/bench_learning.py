@@ -18,9 +18,9 @@ import tempfile
 
 import torch
 
-from hetmarl.config import resolve_config
 from hetmarl.curriculum import Callback
 from hetmarl.envs import TeamEnv
+from hetmarl.presets import resolve_config
 from hetmarl.train import train
 
 EVAL_ROUNDS, EVAL_ENVS = 10, 50

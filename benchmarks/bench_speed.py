@@ -24,10 +24,10 @@ import time
 
 import torch
 
-from hetmarl.config import resolve_config
 from hetmarl.envs import TeamEnv
 from hetmarl.models import build_model
 from hetmarl.ppo import collect
+from hetmarl.presets import resolve_config
 from hetmarl.train import Trainer, num_envs_for
 
 

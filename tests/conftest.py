@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from hetmarl.config import resolve_config
+from hetmarl.presets import resolve_config
 
 torch.set_num_threads(1)
 

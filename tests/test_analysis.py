@@ -16,13 +16,13 @@ from hetmarl.analysis.budget import at_iteration, paper_budget, run_budget
 from hetmarl.analysis.deployment import IDEAL, completion, deploy
 from hetmarl.analysis.noise_sweep import BEST_RUN, NoiseSweep, model_curves, noise_sweep
 from hetmarl.analysis.references import random_team_reward, reference_reward
+from hetmarl.analysis.training_curves import training_curves
 from hetmarl.cli import main
-from hetmarl.config import resolve_config
 from hetmarl.envs import TeamEnv
 from hetmarl.evaluate import evaluate, load_run, policy_for
 from hetmarl.logger import read_metrics
-from hetmarl.plots import training_curves
 from hetmarl.ppo.update import Batch, update
+from hetmarl.presets import resolve_config
 from hetmarl.train import train
 
 TINY = ["ppo.batch_size=800", "ppo.minibatch_size=400", "ppo.epochs=2", "train.iterations=2"]
@@ -369,3 +369,14 @@ def test_bad_input_is_one_line_and_exit_2(argv, words, runs, bad_runs, tmp_path,
     for w in words:
         assert w in lines[0], lines[0]
     assert not (tmp_path / "fig.png").exists() and not (tmp_path / "fig.csv").exists()  # nothing half-written
+
+
+def test_each_model_family_keeps_one_colour_whatever_else_is_plotted():
+    from hetmarl.models import MODELS
+    from hetmarl.plots import model_color
+
+    colours = {name: model_color(name) for name in MODELS}
+    assert len(set(colours.values())) == len(MODELS)  # families are told apart
+    for name in reversed(list(MODELS)):  # asking in another order changes nothing
+        assert model_color(name) == colours[name]
+    assert model_color("my-model") == model_color("my-model") and model_color("my-model") not in colours.values()

@@ -66,6 +66,18 @@ def test_render_gif(trained_run, tmp_path, capsys):
     assert code == 0 and gif.stat().st_size > 1000 and gif.read_bytes()[:3] == b"GIF"
 
 
+def test_render_mp4_is_a_real_video(trained_run, tmp_path, capsys):
+    import imageio.v3 as iio
+
+    mp4 = tmp_path / "roll.mp4"
+    code, _, err = run_cli(capsys, "render", str(trained_run), "--out", str(mp4), "--steps", "5")
+    assert code == 0, err
+    assert mp4.read_bytes()[4:8] == b"ftyp"  # an MP4 container, not a renamed image
+    frames = iio.imread(mp4, index=None, plugin="FFMPEG")
+    assert frames.shape[0] == 6  # the reset frame + 5 steps
+    assert frames.shape[1] % 16 == 0 and frames.shape[2] % 16 == 0  # padded to macro blocks, no rescale warning
+
+
 def test_scenarios_lists_paper_defaults(capsys):
     code, out, _ = run_cli(capsys, "scenarios")
     assert code == 0

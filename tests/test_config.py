@@ -2,9 +2,9 @@
 
 import pytest
 
-from hetmarl.config import PRESETS, resolve_config
 from hetmarl.envs import TeamEnv
 from hetmarl.errors import HetmarlError
+from hetmarl.presets import PRESETS, resolve_config
 
 
 def test_paper_preset_has_the_appendix_values():

@@ -3,8 +3,8 @@
 import pytest
 import torch
 
-from hetmarl.config import resolve_config
 from hetmarl.envs import SCENARIOS, TeamEnv
+from hetmarl.presets import resolve_config
 
 
 @pytest.mark.parametrize("name", list(SCENARIOS))

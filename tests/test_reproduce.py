@@ -6,8 +6,11 @@ import pytest
 
 from hetmarl.analysis.verdicts import verdict_real_like
 from hetmarl.cli import main
-from hetmarl.paper_settings import FIGURE_SCENARIOS
-from hetmarl.reproduce import FIGURES, Context, reproduce, write_report
+from hetmarl.errors import HetmarlError
+from hetmarl.paper import FIGURES, load_scale, reproduce
+from hetmarl.paper.context import Context
+from hetmarl.paper.report import write_report
+from hetmarl.paper.settings import FIGURE_SCENARIOS
 
 
 @pytest.mark.parametrize("name", list(FIGURES))
@@ -32,7 +35,7 @@ def test_reproduce_smoke(name, tmp_path):
 
 
 def test_report_shows_inconclusive_with_its_reason(tmp_path):
-    ctx = Context("fig8-deployment", "quick", tmp_path, workers=1, ray=None)
+    ctx = Context("fig8-deployment", load_scale("quick"), tmp_path, workers=1, ray=None)
     ctx.claim("Under real-world conditions GPPO fails often", "GPPO 5/10", "gppo 0/10", verdict_real_like(0, 10, 0, 10, 10))
     text = write_report(ctx, wall=1.0).read_text()
     row = next(line for line in text.splitlines() if line.startswith("| Under real-world"))
@@ -41,7 +44,7 @@ def test_report_shows_inconclusive_with_its_reason(tmp_path):
 
 
 def test_smoke_scale_reports_no_verdict(tmp_path):
-    ctx = Context("fig8-deployment", "smoke", tmp_path, workers=1, ray=None)
+    ctx = Context("fig8-deployment", load_scale("smoke"), tmp_path, workers=1, ray=None)
     ctx.claim("c", "p", "m", verdict_real_like(10, 10, 5, 10, 10))  # would be "yes" at another scale
     row = next(line for line in write_report(ctx, wall=1.0).read_text().splitlines() if line.startswith("| c |"))
     assert "| n/a (smoke) |" in row
@@ -52,3 +55,34 @@ def test_reproduce_bad_input(capsys, tmp_path):
     assert main(["reproduce", "fig3-vector-field", "--scale", "huge", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "fig9" in err[0] and "huge" in err[1]
+
+
+def test_a_copied_scale_file_runs_as_its_own_scale(tmp_path):
+    from hetmarl.paper.scales import SCALE_DIR
+
+    mine = tmp_path / "mine.yaml"
+    mine.write_text((SCALE_DIR / "smoke.yaml").read_text().replace("episodes: 4", "episodes: 3"))
+    scale = load_scale(mine)
+    assert (scale.name, scale.episodes, scale.judged, scale.source) == ("mine", 3, False, str(mine))
+    mine.write_text((SCALE_DIR / "smoke.yaml").read_text() + "\nepisodez: 3\n")
+    with pytest.raises(HetmarlError, match="unknown key 'episodez'"):
+        load_scale(mine)
+
+
+def test_quick_scale_trains_each_scenario_for_the_budget_its_registry_entry_owns():
+    from hetmarl.envs import SCENARIOS
+    from hetmarl.presets import resolve_config
+
+    quick = load_scale("quick")
+    for name, spec in SCENARIOS.items():
+        cfg = resolve_config(name, quick.preset, overrides=quick.overrides(name))
+        assert cfg.train.iterations == spec.fast["train.iterations"], name
+
+
+def test_paper_scale_states_the_papers_iterations_and_batches():
+    from hetmarl.presets import resolve_config
+
+    paper = load_scale("paper")
+    cfg = resolve_config("give_way_paper", paper.preset, overrides=paper.overrides("give_way_paper"))
+    assert (cfg.train.iterations, cfg.ppo.batch_size, cfg.ppo.minibatch_size, cfg.ppo.epochs) == (300, 30_000, 2_048, 25)
+    assert paper.plan("give_way_paper").seeds == list(range(10))

@@ -9,12 +9,12 @@ import pytest
 import torch
 
 from hetmarl.cli import main
-from hetmarl.config import resolve_config
 from hetmarl.envs import TeamEnv, check_scenario
 from hetmarl.envs.scenarios import GiveWay, JointPassageSize
 from hetmarl.envs.scripted import scripted_give_way
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import play
+from hetmarl.presets import resolve_config
 from hetmarl.train import _episode_mean, train
 
 PLAIN_JOINT_PASSAGE = [

@@ -16,7 +16,8 @@ import yaml
 from hetmarl.cli import main
 from hetmarl.errors import HetmarlError
 from hetmarl.logger import read_metrics
-from hetmarl.sweep import RESULT_FILE, _labels, expand, load_sweep, run_sweep
+from hetmarl.sweeps import run_sweep
+from hetmarl.sweeps.spec import RESULT_FILE, _labels, expand, load_sweep
 
 # ~1 s of training per run on het_mass; a checkpoint every iteration so that resumes have one.
 TINY_SET = {"ppo.batch_size": 400, "ppo.minibatch_size": 200, "ppo.epochs": 1, "train.iterations": 2, "train.checkpoint_every": 1}

@@ -2,9 +2,9 @@
 
 import pytest
 
-from hetmarl.config import resolve_config
 from hetmarl.curriculum import GiveWayCollisionCurriculum
 from hetmarl.evaluate import evaluate
+from hetmarl.presets import resolve_config
 from hetmarl.train import Trainer, train
 
 

@@ -21,6 +21,21 @@ REQUIRED_KEYS = ("format_version", "iteration", "frames", "model", "optimizer", 
 _ITER_FILE = re.compile(r"iter_(\d{6,})\.pt$")
 
 
+def current_umask() -> int:
+    """The process umask, read without changing it where the OS allows (Linux: /proc)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    # Elsewhere the only way is to set it and put it back; another thread may see 0 in between.
+    old = os.umask(0)
+    os.umask(old)
+    return old
+
+
 def atomic_write_bytes(path: Path, write) -> None:
     """Call ``write(file_object)`` on a temp file, fsync it, then rename it to ``path``."""
     path = Path(path)
@@ -31,6 +46,8 @@ def atomic_write_bytes(path: Path, write) -> None:
             write(f)
             f.flush()
             os.fsync(f.fileno())
+        # mkstemp makes the file 0600; give it the mode a plain open() would, so others can read runs.
+        os.chmod(tmp, 0o666 & ~current_umask())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -67,6 +84,11 @@ def load_checkpoint(path: str | Path) -> dict:
     return state
 
 
+def _iteration_of(path: Path) -> int:
+    match = _ITER_FILE.search(path.name)
+    return int(match.group(1)) if match else -1
+
+
 class CheckpointDir:
     """``RUN/checkpoints/iter_NNNNNN.pt`` (the last ``keep`` of them) and ``best.pt``."""
 
@@ -78,7 +100,7 @@ class CheckpointDir:
         if not self.root.is_dir():
             return []
         files = [p for p in self.root.iterdir() if _ITER_FILE.search(p.name)]
-        return sorted(files, key=lambda p: int(_ITER_FILE.search(p.name).group(1)))
+        return sorted(files, key=_iteration_of)
 
     def latest(self) -> Path | None:
         files = self.iteration_files()
@@ -103,7 +125,7 @@ class CheckpointDir:
     def drop_after(self, iteration: int) -> None:
         """On resume: checkpoints newer than the one resumed from belong to a lost future."""
         for p in self.iteration_files():
-            if int(_ITER_FILE.search(p.name).group(1)) > iteration:
+            if _iteration_of(p) > iteration:
                 p.unlink()
 
 

@@ -5,8 +5,11 @@ A run is fully described by one ``Config``. It is built in layers, later ones wi
     dataclass defaults -> preset (fast | paper) -> scenario paper defaults
     -> YAML file (--config) -> ``key=value`` overrides (--set) -> CLI flags
 
-``resolve_config`` does that layering and ``Config.validate`` checks every value, raising
-``HetmarlError`` with the bad key, the bad value and what would be valid.
+``hetmarl.presets.resolve_config`` does that layering. ``Config.validate`` checks every value that
+needs no registry, raising ``HetmarlError`` with the bad key, the bad value and what would be
+valid; names that a registry owns (model family, activation, curriculum, scenario) are checked
+where that registry lives (``presets.check_config`` runs them all). This module is the ground
+floor: it imports nothing of hetmarl but its errors.
 """
 
 from __future__ import annotations
@@ -21,10 +24,7 @@ import yaml
 
 from hetmarl.errors import HetmarlError
 
-ACTIVATIONS = ("tanh", "relu", "elu", "silu")
-AGGREGATIONS = ("sum", "mean")
 DEVICES = ("auto", "cpu", "cuda")
-CURRICULA = ("none", "give_way_collision")
 
 
 @dataclass
@@ -50,6 +50,13 @@ class EnvConfig:
     """Append a copy of the absolute position to the node features, with its own observation
     noise (VMAS <= 1.3.3's give_way emitted [pos, vel, pos]); translation invariance then holds
     for the edges only. None: the scenario's default (on for give_way, off elsewhere)."""
+
+    @property
+    def episode_steps(self) -> int:
+        """``max_steps`` of a resolved config (``presets.resolve_config`` fills it from the scenario)."""
+        if self.max_steps is None:
+            raise HetmarlError("env.max_steps is not resolved; build the config with hetmarl.presets.resolve_config")
+        return self.max_steps
 
 
 @dataclass
@@ -128,8 +135,14 @@ class TrainConfig:
     """Write a checkpoint every N iterations (and always at the end)."""
     keep_checkpoints: int = 3
     """How many recent checkpoints to keep (the best one is kept in addition)."""
+    checkpoint_seconds: float = 60.0
+    """Also checkpoint when this many seconds of wall-clock have passed since the last checkpoint,
+    so a kill loses at most about that much work. 0 disables it (``checkpoint_every`` only)."""
     curriculum: str = "none"
     """Per-iteration curriculum: none, or give_way_collision (paper appendix B)."""
+    wandb: str | None = None
+    """Weights & Biases project to also log the metrics to. None: off. Logs offline (synced later
+    with ``wandb sync``) when there is no network or WANDB_MODE=offline. Needs the ``wandb`` extra."""
 
 
 @dataclass
@@ -145,17 +158,9 @@ class Config:
         return dataclasses.asdict(self)
 
     def validate(self) -> Config:
-        """Check every value; raise HetmarlError naming the first bad one."""
-        from hetmarl.models import MODELS  # late import: models import torch
-
+        """Check every value that needs no registry; raise HetmarlError naming the first bad one."""
         e, m, p, t = self.env, self.model, self.ppo, self.train
-        _choice("model.name", m.name, tuple(MODELS))
-        _choice("model.activation", m.activation, ACTIVATIONS)
-        _choice("model.aggregation", m.aggregation, AGGREGATIONS)
-        _choice("train.device", t.device, DEVICES)
-        _choice("train.curriculum", t.curriculum, CURRICULA)
-        if t.curriculum == "give_way_collision" and e.scenario != "give_way":
-            raise HetmarlError(f"train.curriculum=give_way_collision needs scenario give_way, not {e.scenario!r}")
+        check_choice("train.device", t.device, DEVICES)
         if not isinstance(e.kwargs, dict):
             raise HetmarlError(f"env.kwargs must be a mapping, got {e.kwargs!r}")
         if "obs_noise" in e.kwargs:
@@ -196,86 +201,41 @@ class Config:
         _positive_int("train.update_threads", t.update_threads, allow_none=True)
         _positive_int("train.checkpoint_every", t.checkpoint_every)
         _positive_int("train.keep_checkpoints", t.keep_checkpoints)
+        _non_negative("train.checkpoint_seconds", t.checkpoint_seconds)
+        if t.wandb is not None and (not t.wandb.strip() or any(c in t.wandb for c in "/\\#?%:")):
+            raise HetmarlError(f"train.wandb={t.wandb!r} is not a W&B project name: it must be non-empty, without / \\ # ? % :")
         return self
 
 
-# --------------------------------------------------------------------------- presets
-# Presets change PPO and training settings only; model sizes stay at their defaults.
-PRESETS: dict[str, dict[str, Any]] = {
-    # The paper's appendix A, table 1.
-    "paper": {
-        "ppo.batch_size": 60_000,
-        "ppo.minibatch_size": 4_096,
-        "ppo.epochs": 40,
-        "ppo.lr": 5e-5,
-        "ppo.clip": 0.2,
-        "ppo.gamma": 0.99,
-        "ppo.gae_lambda": 0.9,
-        "ppo.entropy_coeff": 0.0,
-        "ppo.kl_coeff": 0.01,
-        "ppo.kl_target": 0.01,
-        "train.iterations": 500,
-    },
-    # Tuned for wall-clock on a 2-core laptop: fewer, larger gradient steps per frame.
-    "fast": {
-        "ppo.batch_size": 30_000,
-        "ppo.minibatch_size": 6_000,
-        "ppo.epochs": 8,
-        "ppo.lr": 1e-3,
-        "train.iterations": 60,
-    },
-}
-
-
 # --------------------------------------------------------------------------- building
-def resolve_config(
-    scenario: str | None = None,
-    preset: str = "fast",
-    file: str | Path | None = None,
-    overrides: list[str] | dict[str, Any] | None = None,
-) -> Config:
-    """Build and validate a Config from the layers described in the module docstring."""
-    from hetmarl.envs.registry import scenario_defaults  # late: registry is light, but keep config standalone
-
-    _choice("--preset", preset, tuple(PRESETS))
-    layers: list[dict[str, Any]] = [dict(PRESETS[preset]), {"preset": preset}]
-    file_layer = _flatten(load_yaml(file)) if file is not None else {}
-    override_layer = parse_overrides(overrides or [])
-    name = scenario or override_layer.get("env.scenario") or file_layer.get("env.scenario")
-    if name is None:
-        name = EnvConfig.scenario
-    layers.append({"env.scenario": name, **scenario_defaults(name, preset)})
-    layers += [file_layer, override_layer]
-    if scenario is not None:
-        layers.append({"env.scenario": scenario})
-
-    cfg = Config()
-    for layer in layers:
-        for key, value in layer.items():
-            set_key(cfg, key, value)
-    return cfg.validate()
-
-
 def config_from_dict(data: dict) -> Config:
-    """Rebuild a Config from ``Config.to_dict()`` output (e.g. a run's config.yaml)."""
+    """Rebuild a Config from ``Config.to_dict()`` output, its values checked (registry names are
+    checked by ``hetmarl.presets.check_config``, which ``rundir`` applies to a run's config.yaml)."""
+    if not isinstance(data, dict):
+        raise HetmarlError(f"a config must be a mapping of sections, got {type(data).__name__}")
     cfg = Config()
-    for key, value in _flatten(data).items():
+    for key, value in flatten(data).items():
         set_key(cfg, key, value)
     return cfg.validate()
 
 
-def load_yaml(path: str | Path) -> dict:
+def load_yaml(path: str | Path, what: str = "config file") -> dict:
+    """A YAML mapping from ``path``; a missing, unreadable or malformed file is one HetmarlError line."""
     path = Path(path)
     if not path.is_file():
-        raise HetmarlError(f"config file {str(path)!r} does not exist")
+        raise HetmarlError(f"{what} {str(path)!r} does not exist")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError:
+        raise HetmarlError(f"{what} {str(path)!r} is not a text file (not valid UTF-8)") from None
     except yaml.YAMLError as err:
-        raise HetmarlError(f"config file {str(path)!r} is not valid YAML: {err}".splitlines()[0]) from None
-    if data is None:
-        return {}
+        raise HetmarlError(f"{what} {str(path)!r} is not valid YAML: {err}".splitlines()[0]) from None
+    except OSError as err:
+        raise HetmarlError(f"{what} {str(path)!r} cannot be read: {err.strerror}") from None
+    if data is None:  # an empty file is a damaged one far more often than a deliberate no-op
+        raise HetmarlError(f"{what} {str(path)!r} is empty (or only comments); it must hold a mapping of keys")
     if not isinstance(data, dict):
-        raise HetmarlError(f"config file {str(path)!r} must hold a mapping, got {type(data).__name__}")
+        raise HetmarlError(f"{what} {str(path)!r} must hold a mapping, got {type(data).__name__}")
     return data
 
 
@@ -349,12 +309,12 @@ def _coerce(dotted: str, value: Any, current: Any, section: Any, name: str) -> A
     return value
 
 
-def _flatten(data: dict, prefix: str = "") -> dict[str, Any]:
+def flatten(data: dict, prefix: str = "") -> dict[str, Any]:
     flat: dict[str, Any] = {}
     for key, value in data.items():
         dotted = f"{prefix}{key}"
         if isinstance(value, dict) and dotted != "env.kwargs" and not dotted.startswith("env.kwargs."):
-            flat.update(_flatten(value, dotted + "."))
+            flat.update(flatten(value, dotted + "."))
         elif dotted == "env.kwargs" and isinstance(value, dict):
             for k, v in value.items():
                 flat[f"env.kwargs.{k}"] = v
@@ -364,7 +324,8 @@ def _flatten(data: dict, prefix: str = "") -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------- checks
-def _choice(key: str, value: Any, valid: tuple) -> None:
+def check_choice(key: str, value: Any, valid: tuple) -> None:
+    """One line naming the bad value and the valid ones (each registry checks its names with it)."""
     if value not in valid:
         raise HetmarlError(f"{key}={value!r} is not valid; choose one of: {', '.join(map(str, valid))}")
 

@@ -7,6 +7,9 @@ run continues the curriculum where it was). ``trainer.env`` is the TeamEnv being
 
 from __future__ import annotations
 
+from hetmarl.config import Config, check_choice
+from hetmarl.errors import HetmarlError
+
 
 class Callback:
     def on_iteration_start(self, trainer, iteration: int) -> None:
@@ -54,7 +57,19 @@ class GiveWayCollisionCurriculum(Callback):
         self.active = bool(state.get("active", False))
 
 
+CURRICULA = {"none": None, "give_way_collision": GiveWayCollisionCurriculum}
+"""``train.curriculum`` names and their callback; a scenario they need is in ``NEEDS_SCENARIO``."""
+NEEDS_SCENARIO = {"give_way_collision": "give_way"}
+
+
+def check_curriculum(cfg: Config) -> None:
+    name = cfg.train.curriculum
+    check_choice("train.curriculum", name, tuple(CURRICULA))
+    needed = NEEDS_SCENARIO.get(name)
+    if needed is not None and cfg.env.scenario != needed:
+        raise HetmarlError(f"train.curriculum={name} needs scenario {needed}, not {cfg.env.scenario!r}")
+
+
 def build_curriculum(name: str) -> list[Callback]:
-    if name == "give_way_collision":
-        return [GiveWayCollisionCurriculum()]
-    return []
+    factory = CURRICULA[name]
+    return [] if factory is None else [factory()]

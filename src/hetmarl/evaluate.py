@@ -7,28 +7,27 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
-import yaml
 
-from hetmarl.checkpoint import load_checkpoint, resolve_checkpoint
-from hetmarl.config import Config, config_from_dict
+from hetmarl.config import Config, EnvConfig
 from hetmarl.envs import EnvSignature, TeamEnv
 from hetmarl.errors import HetmarlError
 from hetmarl.models import build_model
-from hetmarl.ppo import collect
+from hetmarl.ppo import EpisodeStats, collect
+from hetmarl.rundir import RunDir
+from hetmarl.threads import torch_threads
 
 EVAL_SEED = 12345  # evaluation episodes differ from every training iteration's
 
 
 def load_run(run_dir: str | Path, checkpoint: str = "last") -> tuple[Config, dict, Path]:
-    run_dir = Path(run_dir)
-    if not (run_dir / "config.yaml").is_file():
-        raise HetmarlError(f"{str(run_dir)!r} is not a run directory (no config.yaml)")
-    cfg = config_from_dict(yaml.safe_load((run_dir / "config.yaml").read_text()))
-    path = resolve_checkpoint(run_dir, checkpoint)
-    return cfg, load_checkpoint(path), path
+    """A run's config, the state of one of its checkpoints, and that checkpoint's file."""
+    run = RunDir(run_dir)
+    state, path = run.load_checkpoint(checkpoint)
+    return run.config, state, path
 
 
 def policy_for(cfg: Config, state: dict, env: TeamEnv) -> torch.nn.Module:
@@ -39,7 +38,14 @@ def policy_for(cfg: Config, state: dict, env: TeamEnv) -> torch.nn.Module:
     return model.eval()
 
 
-def play(env_cfg, model_for, episodes: int, seed: int = EVAL_SEED, deterministic: bool = True, device: str = "cpu"):
+def play(
+    env_cfg: EnvConfig,
+    model_for: Callable[[TeamEnv], torch.nn.Module],
+    episodes: int,
+    seed: int = EVAL_SEED,
+    deterministic: bool = True,
+    device: str = "cpu",
+) -> EpisodeStats:
     """Play ``episodes`` seeded episodes; returns ``EpisodeStats`` of all of them.
 
     ``model_for(env)`` builds the policy for the env. Episodes are spread over the scenario's
@@ -47,19 +53,20 @@ def play(env_cfg, model_for, episodes: int, seed: int = EVAL_SEED, deterministic
     randomness once per reset for the whole batch.
     """
     from hetmarl.envs import spec_for
-    from hetmarl.ppo.rollout import EpisodeStats
 
     rounds = max(1, min(spec_for(env_cfg.scenario).eval_rounds, episodes))
     sizes = [episodes // rounds + (r < episodes % rounds) for r in range(rounds)]
-    env, model, parts = None, None, []
+    env: TeamEnv | None = None
+    parts: list[EpisodeStats] = []
     for r, size in enumerate(sizes):
         if env is None or env.num_envs != size:
             env = TeamEnv(env_cfg, num_envs=size, device=device, seed=seed)
             model = model_for(env)
         env.seed(seed + r)  # VMAS keeps one RNG for the process: seed right before the reset
         generator = torch.Generator(device=env.device).manual_seed(seed + r)
-        parts.append(collect(env, model, env_cfg.max_steps, generator, deterministic=deterministic)[1])
-    success = None if parts[0].success is None else torch.cat([p.success for p in parts])
+        parts.append(collect(env, model, env_cfg.episode_steps, generator, deterministic=deterministic)[1])
+    successes = [p.success for p in parts if p.success is not None]
+    success = torch.cat(successes) if successes else None
     extras = {k: torch.cat([p.extras[k] for p in parts]) for k in parts[0].extras}
     return EpisodeStats(torch.cat([p.returns for p in parts]), success, extras)
 
@@ -80,8 +87,8 @@ def evaluate(
         raise HetmarlError(f"--obs-noise {obs_noise} is out of range; it must be a number >= 0")
     cfg, state, path = load_run(run_dir, checkpoint)
     env_cfg = dataclasses.replace(cfg.env, obs_noise=obs_noise)
-    torch.set_num_threads(cfg.train.threads)
-    stats = play(env_cfg, lambda env: policy_for(cfg, state, env), episodes, seed, deterministic, device)
+    with torch_threads(cfg.train.threads):  # the run's collection setting, not left behind for the caller
+        stats = play(env_cfg, lambda env: policy_for(cfg, state, env), episodes, seed, deterministic, device)
     returns = stats.returns.mean(-1)
     return {
         "run": str(run_dir),

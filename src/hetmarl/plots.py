@@ -8,17 +8,17 @@ Each model keeps one colour across all figures.
 from __future__ import annotations
 
 import io
-from dataclasses import dataclass
+import zlib
 from pathlib import Path
 
 import numpy as np
 
+from hetmarl.analysis.deployment import Deployment
+from hetmarl.analysis.training_curves import Curve
 from hetmarl.checkpoint import atomic_write_bytes
 from hetmarl.errors import HetmarlError
 
 FIGURE_FORMATS = (".png", ".pdf", ".svg")
-METRICS = {"reward": "rollout/reward_mean", "success": "rollout/success"}
-X_AXES = {"iterations": "iteration", "frames": "time/frames"}
 
 
 def check_figure_path(out: str | Path) -> Path:
@@ -28,11 +28,16 @@ def check_figure_path(out: str | Path) -> Path:
     return out
 
 
-def model_color(name: str) -> str:
-    from hetmarl.models import MODELS
+# One colour per model family in every figure, whatever else is plotted and in what order.
+MODEL_COLORS = {"gppo": "C0", "hetgppo": "C1", "ippo": "C2", "gppo-index": "C3", "mappo": "C4"}
+OTHER_COLORS = ("C5", "C6", "C7", "C8", "C9")
 
-    names = list(MODELS)
-    return f"C{names.index(name)}" if name in names else "C9"
+
+def model_color(name: str) -> str:
+    """The family's fixed colour; another name gets one of the rest, chosen by a stable hash."""
+    if name in MODEL_COLORS:
+        return MODEL_COLORS[name]
+    return OTHER_COLORS[zlib.crc32(name.encode()) % len(OTHER_COLORS)]
 
 
 def new_figure(rows: int, cols: int, size: tuple[float, float]):
@@ -117,49 +122,6 @@ def _short_reference(reference: str) -> str:
 
 
 # --------------------------------------------------------------------------- training curves
-@dataclass
-class Curve:
-    model: str
-    runs: list[str]
-    x: np.ndarray
-    """Iterations, or frames (mean over the runs at each iteration)."""
-    mean: np.ndarray
-    std: np.ndarray
-    """Sample std across runs (0 for a single run)."""
-
-
-def training_curves(run_dirs, metric: str = "reward", x: str = "iterations") -> dict[str, Curve]:
-    """Per model (cfg.model.name): mean ± std across runs of a metric, on the iterations all runs have."""
-    from hetmarl.analysis import common_scenario, run_config
-    from hetmarl.envs import spec_for
-    from hetmarl.logger import read_metrics
-
-    if metric not in METRICS or x not in X_AXES:
-        raise HetmarlError(f"metric {metric!r} / x {x!r}: choose metric from {', '.join(METRICS)} and x from {', '.join(X_AXES)}")
-    run_dirs = [str(d) for d in run_dirs]
-    configs = [run_config(d) for d in run_dirs]
-    scenario = common_scenario(run_dirs, configs)
-    if metric == "success" and spec_for(scenario).success is None:
-        raise HetmarlError(f"--metric success: scenario {scenario} defines no success; use --metric reward")
-    groups: dict[str, list[tuple[str, dict]]] = {}
-    for d, cfg in zip(run_dirs, configs):
-        path = Path(d) / "metrics.csv"
-        rows = read_metrics(path) if path.is_file() else []
-        if not rows:
-            raise HetmarlError(f"{d!r} has no training metrics (metrics.csv is missing or empty)")
-        groups.setdefault(cfg.model.name, []).append((d, {int(r["iteration"]): r for r in rows}))
-    curves = {}
-    for model, runs in groups.items():
-        common = sorted(set.intersection(*(set(by_iter) for _, by_iter in runs)))
-        if not common:
-            raise HetmarlError(f"the {model} runs share no iteration: {', '.join(d for d, _ in runs)}")
-        values = np.array([[by_iter[i][METRICS[metric]] for i in common] for _, by_iter in runs])
-        xs = np.array([[by_iter[i][X_AXES[x]] for i in common] for _, by_iter in runs]).mean(0)
-        std = values.std(0, ddof=1) if len(runs) > 1 else np.zeros(len(common))
-        curves[model] = Curve(model, [d for d, _ in runs], xs, values.mean(0), std)
-    return curves
-
-
 def plot_training(curves: dict[str, Curve], out: str | Path, metric: str, x: str, scenario: str) -> Path:
     fig, axes = new_figure(1, 1, (6.4, 4.8))
     ax = axes[0, 0]
@@ -172,5 +134,42 @@ def plot_training(curves: dict[str, Curve], out: str | Path, metric: str, x: str
     ax.set(xlabel=x, ylabel=label, title=f"{scenario}: mean ± std across runs")
     if metric == "success":
         ax.set_ylim(-0.02, 1.02)
+    ax.legend()
+    return save_figure(fig, out)
+
+
+# --------------------------------------------------------------------------- deployment (Fig. 8)
+def plot_deployments(deployments: list[Deployment], out: str | Path, seconds: float = 60.0) -> Path:
+    """One panel per (model, conditions): completion over time of every run."""
+    models = sorted({d.model for d in deployments})
+    conds = list(dict.fromkeys(d.conditions.name for d in deployments))
+    fig, axes = new_figure(len(conds), len(models), (4.2 * len(models), 3.0 * len(conds)))
+    for d in deployments:
+        ax = axes[conds.index(d.conditions.name)][models.index(d.model)]
+        for row in d.completion:
+            ax.plot(d.times, row, lw=0.9, alpha=0.6, color=model_color(d.model))
+        ax.set_title(
+            f"{d.model}, {d.conditions.name}: {d.completed_within(seconds)}/{len(d.completed_at)} within {seconds:.0f} s", fontsize=9
+        )
+        ax.set_xlabel("time [s]")
+        ax.set_ylim(-0.5, 1.05)
+    for row in axes:
+        row[0].set_ylabel("task completion")
+    return save_figure(fig, out)
+
+
+# --------------------------------------------------------------------------- training noise (Fig. 7)
+def plot_success_by_noise(rows: list[dict], out: str | Path) -> Path:
+    fig, axes = new_figure(1, 1, (5, 3.4))
+    ax = axes[0, 0]
+    for model in sorted({r["model"] for r in rows}):
+        pts = [r for r in rows if r["model"] == model]
+        x = [r["obs_noise"] for r in pts]
+        y = [r["success_mean"] for r in pts]
+        e = [r["success_std"] for r in pts]
+        ax.errorbar(x, y, yerr=e, marker="o", capsize=3, label=model, color=model_color(model))
+    ax.set_xlabel("training observation noise (uniform ±σ)")
+    ax.set_ylabel("success after training")
+    ax.set_ylim(-0.05, 1.05)
     ax.legend()
     return save_figure(fig, out)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from hetmarl.checkpoint import atomic_write_bytes
@@ -14,6 +15,9 @@ from hetmarl.evaluate import EVAL_SEED, load_run, policy_for
 from hetmarl.ppo import distributions as D
 
 FORMATS = (".gif", ".mp4")
+# H.264 players want frame sizes in 16-pixel macro blocks; imageio would otherwise rescale the
+# frames and print a warning on every render.
+MACRO_BLOCK = 16
 
 
 def render(
@@ -37,7 +41,7 @@ def render(
     obs = env.reset()
     frames = [env.render()]
     with torch.no_grad():
-        for _ in range(steps or cfg.env.max_steps):
+        for _ in range(steps or cfg.env.episode_steps):
             mean, log_std, _ = model(obs)
             action = mean if deterministic else D.sample(mean, log_std, generator)
             obs, *_ = env.step(action)
@@ -54,7 +58,16 @@ def _write_video(out: Path, frames, fps: int) -> None:
         data = iio.imwrite("<bytes>", frames, extension=".gif", duration=1000 / fps, loop=0)
     else:
         try:
-            data = iio.imwrite("<bytes>", frames, extension=".mp4", fps=fps)
-        except Exception as err:  # imageio needs its ffmpeg plugin for mp4
-            raise HetmarlError(f"cannot write mp4 ({err}); install imageio[ffmpeg] or write a .gif") from None
+            # FFMPEG (the imageio-ffmpeg dependency, which bundles the binary), not whatever else imageio finds.
+            data = iio.imwrite("<bytes>", [_pad_to_blocks(f) for f in frames], extension=".mp4", plugin="FFMPEG", fps=fps)
+        except Exception as err:
+            why = str(err) or type(err).__name__
+            raise HetmarlError(f"cannot write mp4 ({why}); pip install imageio-ffmpeg or write a .gif") from None
     atomic_write_bytes(out, lambda f: f.write(data))
+
+
+def _pad_to_blocks(frame, block: int = MACRO_BLOCK):
+    """Pad a frame's height and width (edge pixels) to multiples of the codec's block size."""
+    h, w = frame.shape[:2]
+    pad = ((0, -h % block), (0, -w % block)) + ((0, 0),) * (frame.ndim - 2)
+    return np.pad(frame, pad, mode="edge")

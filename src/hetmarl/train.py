@@ -27,13 +27,16 @@ import torch
 import yaml
 
 from hetmarl.checkpoint import FORMAT_VERSION, CheckpointDir, atomic_write_text, load_checkpoint
-from hetmarl.config import Config, config_from_dict
+from hetmarl.config import Config, TrainConfig
 from hetmarl.curriculum import Callback, build_curriculum
 from hetmarl.envs import EnvSignature, TeamEnv
 from hetmarl.errors import HetmarlError
 from hetmarl.logger import MetricsLogger
 from hetmarl.models import build_model
 from hetmarl.ppo import NonFiniteError, collect, make_batch, update
+from hetmarl.presets import check_config
+from hetmarl.rundir import read_config
+from hetmarl.threads import torch_threads
 
 
 class TrainingInterrupted(Exception):
@@ -74,7 +77,7 @@ def iteration_seed(seed: int, iteration: int) -> int:
 
 def num_envs_for(cfg: Config) -> int:
     """Whole episodes per batch: ceil(batch_size / episode length)."""
-    return max(1, math.ceil(cfg.ppo.batch_size / cfg.env.max_steps))
+    return max(1, math.ceil(cfg.ppo.batch_size / cfg.env.episode_steps))
 
 
 def default_run_dir(cfg: Config) -> Path:
@@ -85,7 +88,6 @@ def default_run_dir(cfg: Config) -> Path:
 class Trainer:
     def __init__(self, cfg: Config, callbacks: list[Callback] | None = None):
         self.cfg = cfg
-        torch.set_num_threads(cfg.train.threads)
         self.device = resolve_device(cfg.train.device)
         self.update_threads = cfg.train.update_threads or usable_cores()
         self.env = TeamEnv(cfg.env, num_envs_for(cfg), self.device, seed=cfg.train.seed)
@@ -139,16 +141,14 @@ class Trainer:
 
         t0 = time.perf_counter()
         self.model.eval()
-        rollout, episodes = collect(self.env, self.model, cfg.env.max_steps, self.sampler)
+        with torch_threads(cfg.train.threads):
+            rollout, episodes = collect(self.env, self.model, cfg.env.episode_steps, self.sampler)
         t1 = time.perf_counter()
         self.model.train()
         # Big minibatch matmuls use every core well; the simulator's small ops do not.
-        torch.set_num_threads(self.update_threads)
-        try:
+        with torch_threads(self.update_threads):
             batch = make_batch(rollout, cfg.ppo)
             self.kl_coeff, stats = update(self.model, self.optimizer, batch, cfg.ppo, self.kl_coeff, self.shuffler)
-        finally:
-            torch.set_num_threads(cfg.train.threads)
         t2 = time.perf_counter()
 
         self.iteration += 1
@@ -195,15 +195,13 @@ def train(
 ) -> RunResult:
     """Train a new run (``cfg``, written to ``out``) or continue one (``resume=RUN_DIR``).
 
-    On resume the run's own config.yaml is used; ``iterations`` may extend it.
+    On resume the run's own config.yaml is used; ``iterations`` may extend it. A run killed
+    before its first checkpoint starts again from iteration 0 with that config. The caller's
+    ``cfg`` and torch thread count are left as they were.
     """
     if resume is not None:
         run_dir = Path(resume)
-        ckpt_path = CheckpointDir(run_dir, keep=1).latest()
-        if not (run_dir / "config.yaml").is_file() or ckpt_path is None:
-            raise HetmarlError(f"--resume {str(run_dir)!r}: not a run directory with a checkpoint")
-        cfg = config_from_dict(yaml.safe_load((run_dir / "config.yaml").read_text()))
-        state = load_checkpoint(ckpt_path)
+        cfg, state = _resume_point(run_dir)
     else:
         if cfg is None:
             raise HetmarlError("train() needs a config or resume=RUN_DIR")
@@ -211,32 +209,64 @@ def train(
         if run_dir.exists() and any(run_dir.iterdir()) and not overwrite:
             raise HetmarlError(f"run directory {str(run_dir)!r} already exists; pass --resume to continue it or --overwrite")
         state = None
+        cfg = copy.deepcopy(cfg)  # resolved fields below must not leak into the caller's object
         if cfg.train.update_threads is None:
-            cfg = copy.deepcopy(cfg)
             cfg.train.update_threads = usable_cores()  # recorded, so a resume computes the same
     if iterations is not None:
         cfg.train.iterations = iterations
-        cfg.validate()
+        check_config(cfg)
 
-    trainer = Trainer(cfg, callbacks)  # builds env + model: bad input fails here, before any file
-    if state is not None:
-        trainer.load_state_dict(state)
-        CheckpointDir(run_dir, cfg.train.keep_checkpoints).drop_after(trainer.iteration)
-    else:
-        if run_dir.exists():
-            shutil.rmtree(run_dir)
-        run_dir.mkdir(parents=True)
-    atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-    return _loop(trainer, run_dir, resumed=state is not None, progress=progress, tensorboard=tensorboard)
+    with torch_threads(cfg.train.threads):
+        trainer = Trainer(cfg, callbacks)  # builds env + model: bad input fails here, before any file
+        if state is not None:
+            trainer.load_state_dict(state)
+            CheckpointDir(run_dir, cfg.train.keep_checkpoints).drop_after(trainer.iteration)
+        elif resume is not None:
+            _clear_outputs(run_dir)
+        else:
+            if run_dir.exists():
+                shutil.rmtree(run_dir)
+            run_dir.mkdir(parents=True)
+        atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+        return _loop(trainer, run_dir, resumed=state is not None, progress=progress, tensorboard=tensorboard)
+
+
+def _resume_point(run_dir: Path) -> tuple[Config, dict | None]:
+    """A run's saved config and its latest checkpoint (None: it was killed before the first one)."""
+    if not (run_dir / "config.yaml").is_file():
+        raise HetmarlError(f"--resume {str(run_dir)!r}: not a run directory (it has no config.yaml)")
+    cfg = read_config(run_dir / "config.yaml")
+    ckpt_path = CheckpointDir(run_dir, keep=1).latest()
+    return cfg, (load_checkpoint(ckpt_path) if ckpt_path is not None else None)
+
+
+def _clear_outputs(run_dir: Path) -> None:
+    """Before a restart from iteration 0: drop what the lost attempt logged.
+
+    config.yaml stays, so a kill during the restart leaves a directory that can be resumed
+    again; metrics.csv is truncated by the logger. A best.pt without iteration checkpoints and
+    old TensorBoard events would mix the lost attempt into the new one.
+    """
+    for name in ("checkpoints", "tensorboard"):
+        shutil.rmtree(run_dir / name, ignore_errors=True)
+
+
+def _checkpoint_due(t: TrainConfig, iteration: int, since_last_s: float) -> bool:
+    """Every ``checkpoint_every`` iterations, at the end, and once ``checkpoint_seconds`` have passed."""
+    if iteration % t.checkpoint_every == 0 or iteration == t.iterations:
+        return True
+    return t.checkpoint_seconds > 0 and since_last_s >= t.checkpoint_seconds
 
 
 def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensorboard: bool) -> RunResult:
     cfg = trainer.cfg
     ckpts = CheckpointDir(run_dir, cfg.train.keep_checkpoints)
-    logger = MetricsLogger(run_dir, resume_iteration=trainer.iteration if resumed else None, tensorboard=tensorboard)
+    resume_iteration = trainer.iteration if resumed else None
+    logger = MetricsLogger(run_dir, resume_iteration, tensorboard=tensorboard, wandb=cfg.train.wandb, config=cfg.to_dict())
     bar = _progress_bar(cfg, trainer.iteration) if progress else None
     snapshot = copy.deepcopy(trainer.state_dict())  # last completed iteration, saved on Ctrl-C or NaN
     metrics: dict[str, float] = {}
+    last_save = time.monotonic()
     previous_sigint = signal.getsignal(signal.SIGINT)
     if previous_sigint is None or previous_sigint is signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)  # e.g. started in the background
@@ -248,9 +278,10 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
                 trainer.best_reward = metrics["rollout/reward_mean"]
             logger.log(trainer.iteration, metrics)
             snapshot = copy.deepcopy(trainer.state_dict())
-            due = trainer.iteration % cfg.train.checkpoint_every == 0 or trainer.iteration == cfg.train.iterations
-            if due:
+            # Saving reads the snapshot only, so when it happens cannot change what is learned.
+            if _checkpoint_due(cfg.train, trainer.iteration, time.monotonic() - last_save):
                 ckpts.save(snapshot, is_best=is_best)
+                last_save = time.monotonic()
             elif is_best:
                 ckpts.save_best(snapshot)
             if bar is not None:
@@ -268,7 +299,10 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
         if bar is not None:
             bar.close()
     if not metrics:  # resumed a run that had already finished
-        state = load_checkpoint(ckpts.latest())
+        latest = ckpts.latest()
+        if latest is None:
+            raise HetmarlError(f"{str(run_dir)!r} finished training but holds no checkpoint")
+        state = load_checkpoint(latest)
         return RunResult(run_dir, state["iteration"], state["frames"], {})
     return RunResult(run_dir, trainer.iteration, trainer.frames, metrics)
 

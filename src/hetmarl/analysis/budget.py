@@ -42,7 +42,7 @@ def run_budget(cfg: Config) -> Budget:
     """
     from hetmarl.train import num_envs_for
 
-    frames = num_envs_for(cfg) * cfg.env.max_steps
+    frames = num_envs_for(cfg) * cfg.env.episode_steps
     minibatch = min(cfg.ppo.minibatch_size, frames)
     return Budget(frames, cfg.ppo.epochs * (frames // minibatch), minibatch, cfg.ppo.epochs, f"{cfg.preset} preset")
 

@@ -91,7 +91,8 @@ def deploy(
     steps = int(round(seconds / STEP_SECONDS))
 
     def now() -> torch.Tensor:
-        return completion(env.agents[0].state.pos[:, 0], env.agents[1].state.pos[:, 0])
+        x = env.true_positions()[..., 0]
+        return completion(x[:, 0], x[:, 1])
 
     env.seed(seed)
     obs = env.reset()
@@ -109,24 +110,3 @@ def deploy(
     times = torch.arange(steps + 1) * STEP_SECONDS
     completed_at = [float(t * STEP_SECONDS) if t >= 0 else None for t in done_at.tolist()]
     return Deployment(str(run_dir), cfg.model.name, conditions, times, torch.stack(curve, dim=1), completed_at)
-
-
-def plot_deployments(deployments: list[Deployment], out: str | Path, seconds: float = 60.0) -> Path:
-    """One panel per (model, conditions): completion over time of every run."""
-    from hetmarl.plots import model_color, new_figure, save_figure
-
-    models = sorted({d.model for d in deployments})
-    conds = list(dict.fromkeys(d.conditions.name for d in deployments))
-    fig, axes = new_figure(len(conds), len(models), (4.2 * len(models), 3.0 * len(conds)))
-    for d in deployments:
-        ax = axes[conds.index(d.conditions.name)][models.index(d.model)]
-        for row in d.completion:
-            ax.plot(d.times, row, lw=0.9, alpha=0.6, color=model_color(d.model))
-        ax.set_title(
-            f"{d.model}, {d.conditions.name}: {d.completed_within(seconds)}/{len(d.completed_at)} within {seconds:.0f} s", fontsize=9
-        )
-        ax.set_xlabel("time [s]")
-        ax.set_ylim(-0.5, 1.05)
-    for row in axes:
-        row[0].set_ylabel("task completion")
-    return save_figure(fig, out)

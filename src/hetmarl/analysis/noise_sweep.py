@@ -26,6 +26,7 @@ import numpy as np
 from tqdm import tqdm
 
 from hetmarl.analysis.references import random_team_reward, reference_reward
+from hetmarl.analysis.runs import common_scenario
 from hetmarl.checkpoint import atomic_write_text
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import EVAL_SEED, evaluate, load_run
@@ -125,8 +126,6 @@ def noise_sweep(
     normalise on; the normalised columns are then NaN (``NoiseSweep.normalisable`` is False)
     instead of an error.
     """
-    from hetmarl.analysis import common_scenario
-
     run_dirs = [str(d) for d in run_dirs]
     levels = [float(s) for s in levels]
     if not levels or any(not (s >= 0 and math.isfinite(s)) for s in levels):

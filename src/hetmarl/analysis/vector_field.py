@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hetmarl.analysis.runs import common_scenario
 from hetmarl.config import Config
 from hetmarl.envs import TeamEnv
 from hetmarl.errors import HetmarlError
@@ -120,7 +121,7 @@ def rollout(run: _Run, noise: float, seed: int) -> Trace:
     gen = torch.Generator(device=env.device).manual_seed(seed + 1)
     true, seen, total = [], [], 0.0
     with torch.no_grad():
-        for _ in range(run.cfg.env.max_steps):
+        for _ in range(run.cfg.env.episode_steps):
             observed = obs + (2 * torch.rand(obs.shape, generator=gen, device=env.device) - 1) * noise if noise > 0 else obs
             true.append(obs[0, :, vx].tolist())
             seen.append(observed[0, :, vx].tolist())
@@ -134,8 +135,6 @@ def rollout(run: _Run, noise: float, seed: int) -> Trace:
 
 
 def _load(run_dirs, checkpoint: str) -> list[_Run]:
-    from hetmarl.analysis import common_scenario
-
     loaded = [(Path(d), *load_run(d, checkpoint)) for d in run_dirs]
     common_scenario(run_dirs, [cfg for _, cfg, _, _ in loaded])
     runs = []

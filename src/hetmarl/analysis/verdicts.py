@@ -249,31 +249,31 @@ def verdict_crosses_horizontally(het_final: float, het_rot: float | None) -> Ver
     premise = _crossing_premise(het_final, crit)
     if premise is not None:
         return premise
-    if _missing(het_rot):
+    if het_rot is None or _missing(het_rot):
         return inconclusive("no rod-angle metric in metrics.csv", crit)
     return judge(het_rot >= HORIZONTAL_MIN, crit)
 
 
 # --------------------------------------------------------------------------- Fig. 7 (training noise)
-def verdict_both_solve_noise_free(gppo_success: float, het_success: float) -> Verdict:
+def verdict_both_solve_noise_free(gppo_success: float | None, het_success: float | None) -> Verdict:
     crit = f"both success after training >= {NOISE_FREE_MIN:g} at training noise 0"
-    if _missing(gppo_success, het_success):
+    if gppo_success is None or het_success is None or _missing(gppo_success, het_success):
         return inconclusive("runs at training noise 0 missing", crit)
     return judge(min(gppo_success, het_success) >= NOISE_FREE_MIN, crit)
 
 
-def verdict_training_noise(gppo_clean: float, het_clean: float, gppo_noisy: float | None, het_noisy: float | None) -> Verdict:
+def verdict_training_noise(gppo_clean: float | None, het_clean: float | None, gppo_noisy: float | None, het_noisy: float | None) -> Verdict:
     """'At noise 0.2 HetGPPO > 80 %, GPPO < 40 %': both must solve the task at noise 0 first."""
     crit = (
         f"both >= {NOISE_FREE_MIN:g} at noise 0; then at noise {TRAINING_NOISE:g} HetGPPO > {HET_AT_NOISE_MIN:g} "
         f"and GPPO < {GPPO_AT_NOISE_MAX:g} (the paper's thresholds)"
     )
-    if _missing(gppo_clean, het_clean):
+    if gppo_clean is None or het_clean is None or _missing(gppo_clean, het_clean):
         return inconclusive("runs at training noise 0 missing", crit)
     failing = [f"{m} {v:.2f}" for m, v in (("GPPO", gppo_clean), ("HetGPPO", het_clean)) if v < NOISE_FREE_MIN]
     if failing:
         return inconclusive(f"not both solving the task at noise 0 ({', '.join(failing)} < {NOISE_FREE_MIN:g})", crit)
-    if _missing(gppo_noisy, het_noisy):
+    if gppo_noisy is None or het_noisy is None or _missing(gppo_noisy, het_noisy):
         return inconclusive(f"no runs at training noise {TRAINING_NOISE:g}", crit)
     return judge(het_noisy > HET_AT_NOISE_MIN and gppo_noisy < GPPO_AT_NOISE_MAX, crit)
 

@@ -50,7 +50,9 @@ class ScenarioSpec:
     per reset for the whole batch (het_mass its masses, give_way its spawn noise); several
     resets let an evaluation see several draws."""
     fast: dict[str, Any] = field(default_factory=dict)
-    """Overrides of the ``fast`` preset for this scenario (tuned for wall-clock)."""
+    """Overrides of the ``fast`` preset for this scenario (tuned for wall-clock). Its
+    ``train.iterations`` is the scenario's training budget: the one place that owns it, used by
+    ``hetmarl train`` and by the quick scale of ``hetmarl reproduce``."""
 
 
 SCENARIOS: dict[str, ScenarioSpec] = {
@@ -76,7 +78,7 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             success="goal_reached",
             eval_rounds=4,
             episode_metrics=("pos_rew", "final_rew", "agent_collision_rew", "obstacle_collision_rew"),
-            fast={"train.iterations": 80},
+            fast={"train.iterations": 120},  # HetGPPO needed 62 and 86 before the position copy
         ),
         ScenarioSpec(
             name="give_way_paper",
@@ -103,8 +105,8 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             eval_rounds=4,
             episode_metrics=("pos_rew", "final_rew", "agent_collision_rew", "obstacle_collision_rew"),
             # One paper iteration was one 30 000-frame batch, as the fast preset's; Fig. 4 ran 300.
-            # HetGPPO reached success 0.9 at fast iteration 47 (seed 0); 100 leave it time to settle.
-            fast={"train.iterations": 100},
+            # HetGPPO reached success 0.9 at fast iteration 47 (seed 0); GPPO had not by 150.
+            fast={"train.iterations": 150},  # 4.5 M frames: half what GPPO needed in the paper
             departures=(
                 "pos_shaping_factor 100, final_reward 200, done_on_completion: the paper-era reward, "
                 "shaping x100 and a 200 bonus paid once, as the episode ends when both robots are on "
@@ -135,7 +137,7 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             success="passed",
             episode_metrics=("pos_rew", "rot_rew", "collision_rew"),
             success_metrics=("crossing_rot",),
-            fast={"train.iterations": 150},
+            fast={"train.iterations": 100},
             departures=(
                 "collision_reward -0.1: the authors' script (1.5.2's 0 leaves nothing to deter a vertical crossing)",
                 "use_vel_controller with u_range 0.5: the paper-era robots were velocity-controlled at 0.5 (1.5.2: raw forces, range 1)",
@@ -151,7 +153,7 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             max_steps=300,
             success="passed",
             episode_metrics=("pos_rew", "rot_rew", "collision_rew"),
-            fast={"train.iterations": 150},
+            fast={"train.iterations": 40},  # 76 ms per simulator step: ~25 s per iteration on 2 cores
         ),
     )
 }

@@ -46,6 +46,9 @@ class ScriptedGiveWay(torch.nn.Module):
         log_std: the returned log standard deviation, small so that sampled actions are the mean.
     """
 
+    goals: torch.Tensor  # buffers, declared for the type checker
+    u_range: torch.Tensor
+
     def __init__(
         self,
         goals: torch.Tensor,

@@ -47,8 +47,8 @@ class EnvSignature:
 def available_scenarios() -> dict[str, Path]:
     """Every scenario file VMAS ships, by name."""
     # ``vmas.scenarios`` the attribute is a list of names; the module is what holds the files.
-    root = Path(importlib.import_module("vmas.scenarios").__file__).parent
-    found = {}
+    root = Path(importlib.import_module("vmas.scenarios").__file__ or ".").parent
+    found: dict[str, Path] = {}
     for dirpath, _, files in os.walk(root):
         for f in files:
             if f.endswith(".py") and not f.startswith("__"):
@@ -166,6 +166,11 @@ class TeamEnv:
 
     def velocities(self, obs: torch.Tensor) -> torch.Tensor:
         return obs[..., self.vel_slice]
+
+    def true_positions(self) -> torch.Tensor:
+        """``[E, A, 2]`` the simulator's positions, free of observation noise (for measures such
+        as the deployment's task completion, which judge where the robots really are)."""
+        return torch.stack([agent.state.pos for agent in self.agents], dim=-2)
 
     # ------------------------------------------------------------------ stepping
     def seed(self, seed: int) -> None:

@@ -19,10 +19,15 @@ dense pair form.
 
 from __future__ import annotations
 
+from typing import cast
+
 import torch
 from torch import nn
 
 from hetmarl.models.layers import ACTIVATIONS, AgentLinear, AgentMLP
+
+AGGREGATIONS = ("sum", "mean")
+"""How a receiver combines its neighbours' messages (``model.aggregation``)."""
 
 EDGE_FEATURES = 5  # relative position (2), distance (1), relative velocity (2)
 
@@ -66,6 +71,8 @@ def receiver_first(layer: nn.Module, pairs: torch.Tensor) -> torch.Tensor:
 
 
 class MessagePassing(nn.Module):
+    senders: torch.Tensor  # a buffer, declared for the type checker
+
     def __init__(
         self,
         groups: int,
@@ -122,7 +129,7 @@ class MessagePassing(nn.Module):
         else:  # (a batched matmul of tiny [A, A] matrices is slower than this broadcast)
             sum_z = (m * z.unsqueeze(-3)).sum(dim=-2)  # sum_j m_ij z_j
         sum_e = (m * edges).sum(dim=-2)  # sum_j m_ij eps_ij
-        phi = self.phi[0]
+        phi = cast(AgentLinear, self.phi[0])
         return phi(torch.cat([sum_z, sum_e], dim=-1)) + (count - 1) * phi.bias.transpose(0, 1).squeeze(0)
 
     def dense_messages(self, z, edges, mask, senders) -> torch.Tensor:

@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import torch
 from torch import nn
 
-from hetmarl.config import ModelConfig
-from hetmarl.models.gnn import MessagePassing
-from hetmarl.models.layers import AgentMLP
+from hetmarl.config import ModelConfig, check_choice
+from hetmarl.models.gnn import AGGREGATIONS, MessagePassing
+from hetmarl.models.layers import ACTIVATIONS, AgentLinear, AgentMLP
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0
 
@@ -46,8 +47,18 @@ MODELS: dict[str, Family] = {
 }
 
 
+def check_model_config(cfg: ModelConfig) -> None:
+    """The names this package owns: model family, activation and aggregation."""
+    check_choice("model.name", cfg.name, tuple(MODELS))
+    check_choice("model.activation", cfg.activation, tuple(ACTIVATIONS))
+    check_choice("model.aggregation", cfg.aggregation, AGGREGATIONS)
+
+
 class ActorCritic(nn.Module):
     """obs ``[..., A, obs_dim]`` -> (action mean, action log-std ``[..., A, act_dim]``, value ``[..., A]``)."""
+
+    keep: torch.Tensor  # buffers, declared for the type checker
+    agent_index: torch.Tensor
 
     def __init__(
         self,
@@ -77,7 +88,7 @@ class ActorCritic(nn.Module):
         )
         self.policy_head = AgentMLP(groups, n_agents, h, h, 2 * act_dim, cfg.head_layers + 1, act, activate_last=False, last_gain=0.01)
         with torch.no_grad():
-            self.policy_head[-1].bias[..., act_dim:] = math.log(cfg.init_std)
+            cast(AgentLinear, self.policy_head[-1]).bias[..., act_dim:] = math.log(cfg.init_std)
         if self.family.central_critic:
             # One critic reads the whole team's observation and values every agent.
             self.critic = AgentMLP(1, 1, n_agents * obs_dim, h, n_agents, cfg.head_layers + 1, act, activate_last=False, last_gain=1.0)

@@ -9,11 +9,15 @@ one exactly, without having to save the simulator's state.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 
 from hetmarl.errors import NonFiniteError
 from hetmarl.ppo import distributions as D
+
+if TYPE_CHECKING:  # a type only: the rollout needs no simulator import
+    from hetmarl.envs import TeamEnv
 
 
 @dataclass
@@ -47,11 +51,15 @@ class EpisodeStats:
 
 
 @torch.no_grad()
-def collect(env, model, steps: int, generator: torch.Generator | None, deterministic: bool = False):
+def collect(
+    env: TeamEnv, model: torch.nn.Module, steps: int, generator: torch.Generator | None, deterministic: bool = False
+) -> tuple[Rollout, EpisodeStats]:
     """Run ``steps`` steps in every env; returns (Rollout, EpisodeStats)."""
     E, A = env.num_envs, env.n_agents
     obs = env.reset()
-    buf = {k: [] for k in ("obs", "actions", "log_probs", "means", "log_stds", "values", "rewards", "terminated")}
+    buf: dict[str, list[torch.Tensor]] = {
+        k: [] for k in ("obs", "actions", "log_probs", "means", "log_stds", "values", "rewards", "terminated")
+    }
     ep_return = torch.zeros(E, A, device=env.device)
     ep_success = torch.zeros(E, dtype=torch.bool, device=env.device)
     ep_length = torch.zeros(E, dtype=torch.long, device=env.device)
@@ -88,10 +96,11 @@ def collect(env, model, steps: int, generator: torch.Generator | None, determini
         obs = next_obs
     # The rollout ends at the time limit: bootstrap from the final observation's value.
     _, _, final_value = model(obs)
-    r = Rollout(**{k: torch.stack(v) for k, v in buf.items()}, next_values=None, episode_end=None)
-    r.next_values = torch.cat([r.values[1:], final_value.unsqueeze(0)])
-    r.episode_end = r.terminated.clone()
-    r.episode_end[-1] = True
+    stacked = {k: torch.stack(v) for k, v in buf.items()}
+    episode_end = stacked["terminated"].clone()
+    episode_end[-1] = True  # the time limit ends every episode still running
+    next_values = torch.cat([stacked["values"][1:], final_value.unsqueeze(0)])
+    r = Rollout(**stacked, next_values=next_values, episode_end=episode_end)
     stats = EpisodeStats(
         returns=torch.cat(finished_returns),
         success=torch.cat(finished_success) if env.has_success else None,

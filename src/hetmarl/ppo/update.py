@@ -56,7 +56,7 @@ def make_batch(rollout: Rollout, cfg: PPOConfig) -> Batch:
     )
 
 
-def ppo_loss(model, mb: Batch, cfg: PPOConfig, kl_coeff: float):
+def ppo_loss(model: torch.nn.Module, mb: Batch, cfg: PPOConfig, kl_coeff: float) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     mean, log_std, value = model(mb.obs)
     log_prob = D.log_prob(mb.actions, mean, log_std)
     ratio = torch.exp(log_prob - mb.log_probs)
@@ -77,7 +77,14 @@ def ppo_loss(model, mb: Batch, cfg: PPOConfig, kl_coeff: float):
     return loss, stats
 
 
-def update(model, optimizer, batch: Batch, cfg: PPOConfig, kl_coeff: float, generator: torch.Generator | None):
+def update(
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    batch: Batch,
+    cfg: PPOConfig,
+    kl_coeff: float,
+    generator: torch.Generator | None,
+) -> tuple[float, dict[str, float]]:
     """Run ``cfg.epochs`` passes of minibatch SGD; returns (new kl_coeff, mean stats)."""
     n = len(batch)
     mb_size = min(cfg.minibatch_size, n)

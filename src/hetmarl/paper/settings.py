@@ -1,14 +1,13 @@
-"""What ``hetmarl reproduce`` trains at each scale, on which scenario, and how that departs from the paper.
+"""The paper's facts behind ``hetmarl reproduce``: which scenario each figure trains on, the
+iterations the paper states, and how each scenario and figure departs from the paper.
 
-Pure data, in one place, so that a scale or a figure's scenario changes in one line:
-``FIGURE_SCENARIOS`` maps each figure to the scenario(s) it trains on; the scale tables say how
-long, with how many seeds; ``SCENARIO_NOTES`` and ``FIGURE_NOTES`` are the departures from the
-paper each report states (facts from the authors' scripts: the project notes on the paper's settings).
+Pure data, in one place, so that a figure's scenario changes in one line: ``FIGURE_SCENARIOS``
+maps each figure to the scenario(s) it trains on; ``SCENARIO_NOTES`` and ``FIGURE_NOTES`` are the
+departures from the paper each report states (facts from the authors' scripts: the project notes
+on the paper's settings). How long each scale trains is in ``scales/*.yaml`` (``paper.scales``).
 """
 
 from __future__ import annotations
-
-SCALES = ("smoke", "quick", "paper")
 
 # --------------------------------------------------------------------------- scenario per figure
 SCENARIO_A = "het_mass"
@@ -28,42 +27,6 @@ FIGURE_SCENARIOS: dict[str, tuple[str, ...]] = {
     "fig7-training-noise": (PASSAGE_PACKAGE,),
     "fig8-deployment": (SCENARIO_B_DEPLOYED,),
 }
-
-# --------------------------------------------------------------------------- scales
-# Smoke: two iterations of two 50-step episodes, whatever the scenario.
-SMOKE_SET = {"env.max_steps": 50, "ppo.batch_size": 100, "ppo.minibatch_size": 50, "ppo.epochs": 1, "train.iterations": 2}
-ITERATIONS = {
-    # give_way_paper: 150 fast iterations = 4.5 M frames, half the ~9 M frames GPPO needed in the
-    # paper (a paper iteration of give_way was 30 000 frames, as is a fast one): what fits a 2-core
-    # machine; the report says when GPPO has not solved the task within it. give_way: 120
-    # iterations (HetGPPO needed 62 and 86 before the position copy, README).
-    # joint_passage: 40 iterations (its simulator step takes 76 ms, see docs/reproduce.md).
-    "quick": {"het_mass": 40, "give_way": 120, "give_way_paper": 150, "joint_passage_size": 100, "joint_passage": 40},
-    # give_way_paper: the authors' Fig. 4 script stopped at 300 iterations.
-    "paper": {"het_mass": 300, "give_way": 400, "give_way_paper": 300, "joint_passage_size": 800, "joint_passage": 1000},
-}
-_GW_SEEDS = {"smoke": [0], "quick": [0], "paper": list(range(10))}  # Fig. 4: 10 runs
-SEEDS = {
-    scale: {
-        "het_mass": [0],
-        # Only Fig. 8 trains 1.5.2's give_way, and it deploys one model of each kind, as the paper did.
-        "give_way": [0],
-        "give_way_paper": _GW_SEEDS[scale],
-        "joint_passage_size": {"smoke": [0], "quick": [0], "paper": list(range(4))}[scale],
-        "joint_passage": {"smoke": [0], "quick": [0], "paper": list(range(5))}[scale],
-    }
-    for scale in SCALES
-}
-PAPER_SCALE_SET = {
-    # The Fig. 4 script's batch: 30 000 frames, 2 048-frame minibatches, 25 passes (appendix A
-    # gives 60 000 / 4 096 / 40, the passages' scripts).
-    "give_way_paper": {"ppo.batch_size": 30_000, "ppo.minibatch_size": 2_048, "ppo.epochs": 25},
-}
-TRAINING_NOISE = {"smoke": [0.0, 0.2], "quick": [0.0, 0.2], "paper": [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3]}
-NOISE_LEVELS = {"smoke": (0.0, 2.0, 3), "quick": (0.0, 2.0, 9), "paper": (0.0, 2.0, 50)}
-EPISODES = {"smoke": 4, "quick": 50, "paper": 100}
-DEPLOY_RUNS = {"smoke": 2, "quick": 10, "paper": 10}
-DEPLOY_SECONDS = {"smoke": 3.0, "quick": 60.0, "paper": 60.0}
 
 # --------------------------------------------------------------------------- the paper's iterations
 PAPER_ITERATIONS = {

@@ -1,27 +1,15 @@
-"""``hetmarl`` command line: train, eval, render, scenarios.
-
-Every user error ends as one line on stderr and exit status 2 (Ctrl-C during training: 130,
-after saving the last completed iteration).
-"""
+"""``hetmarl train | eval | render | scenarios``: running a team."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
 from hetmarl.errors import HetmarlError
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse, but a usage error is one line and exit status 2."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
 def _train(args) -> int:
-    from hetmarl.config import resolve_config
+    from hetmarl.presets import resolve_config
     from hetmarl.train import TrainingInterrupted, train
 
     if args.resume:
@@ -98,12 +86,9 @@ def _scenarios(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from hetmarl.config import PRESETS
+def add_commands(sub) -> None:
     from hetmarl.models import MODELS
-
-    p = _Parser(prog="hetmarl", description="Train and study heterogeneous multi-robot teams (GPPO / HetGPPO on VMAS).")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    from hetmarl.presets import PRESETS
 
     t = sub.add_parser("train", help="train a team on a scenario")
     t.add_argument("scenario", nargs="?", help="VMAS scenario name (see `hetmarl scenarios`)")
@@ -142,24 +127,3 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("scenarios", help="list scenarios with their paper defaults")
     s.set_defaults(func=_scenarios)
-
-    from hetmarl.cli_experiments import add_experiment_commands
-
-    add_experiment_commands(sub)
-    return p
-
-
-def main(argv: list[str] | None = None) -> int:
-    try:
-        args = build_parser().parse_args(argv)
-    except SystemExit as stop:  # usage errors (already printed as one line) and --help
-        return int(stop.code or 0)
-    try:
-        return args.func(args)
-    except HetmarlError as err:
-        print(f"hetmarl: error: {err}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

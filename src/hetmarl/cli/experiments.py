@@ -1,4 +1,5 @@
-"""``hetmarl sweep FILE.yaml``: the command line of the sweep engine (``hetmarl.sweep``)."""
+"""``hetmarl sweep | reproduce``: experiments, grids of trainings (``hetmarl.sweeps``) and the paper's figures
+(``hetmarl.paper``)."""
 
 from __future__ import annotations
 
@@ -7,16 +8,31 @@ import sys
 import time
 from pathlib import Path
 
-from hetmarl.sweep import RunOutcome, default_out_dir, expand, load_sweep, run_sweep
+from hetmarl.sweeps import RunOutcome, default_out_dir, expand, load_sweep, run_sweep
 
 
-def add_sweep_commands(sub) -> None:
+def add_commands(sub) -> None:
     p = sub.add_parser("sweep", help="train a grid of runs, resumably, on local worker processes or Ray")
     p.add_argument("file", help="sweep YAML: name, scenario, preset, set, grid, seeds (see docs/sweeps.md)")
     p.add_argument("--out", help="output directory (default runs/sweeps/NAME)")
     p.add_argument("--workers", type=int, help="runs in parallel (default: usable cores)")
     p.add_argument("--ray", metavar="local|auto|ADDRESS", help="run on Ray: start it here (local) or join a cluster")
     p.set_defaults(func=_sweep)
+
+    from hetmarl.paper import FIGURES, SCALES
+
+    r = sub.add_parser("reproduce", help="train, evaluate and plot one figure of the paper, with a report")
+    r.add_argument("name", choices=list(FIGURES))
+    r.add_argument(
+        "--scale",
+        default="quick",
+        metavar="|".join(SCALES) + "|FILE.yaml",
+        help="smoke (seconds), quick (laptop), paper (full) or a scale file",
+    )
+    r.add_argument("--out", default="reproduce", help="output root (default reproduce/SCALE/NAME)")
+    r.add_argument("--workers", type=int, help="local training processes (default: the usable cores)")
+    r.add_argument("--ray", help="local | auto | ADDRESS: train on Ray instead of local processes")
+    r.set_defaults(func=_reproduce)
 
 
 def _sweep(args) -> int:
@@ -52,3 +68,11 @@ def describe(o: RunOutcome) -> str:
     success = "" if math.isnan(m.get("rollout/success", math.nan)) else f"  success {m['rollout/success']:.2f}"
     tail = "(finished earlier)" if o.status == "skipped" else f"{o.wall_s:.1f} s" + (" (resumed)" if o.resumed else "")
     return f"{o.status:<8} {o.run_id}  {reward}{success}  {tail}"
+
+
+def _reproduce(args) -> int:
+    from hetmarl.paper import reproduce
+
+    report = reproduce(args.name, args.scale, args.out, args.workers, args.ray)
+    print(f"wrote {report}")
+    return 0

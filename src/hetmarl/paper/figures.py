@@ -2,29 +2,33 @@
 
 Each function measures numbers with ``hetmarl.analysis`` and hands them to the pure verdict
 functions of ``hetmarl.analysis.verdicts``, which check each claim's premise before the claim.
-Scenarios come from ``hetmarl.paper_settings.FIGURE_SCENARIOS``; the report itself (settings,
+Scenarios come from ``hetmarl.paper.settings.FIGURE_SCENARIOS``; the report itself (settings,
 training progress in frames and gradient steps, the claims table) is written by
-``hetmarl.reproduce``.
+``hetmarl.paper.report``.
 """
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING
 
+from hetmarl.analysis import reference_reward, run_config, vector_fields
 from hetmarl.analysis import verdicts as V
-from hetmarl.paper_settings import DEPLOY_RUNS, DEPLOY_SECONDS, EPISODES, FIGURE_SCENARIOS, NOISE_LEVELS, PAPER_ITERATIONS, TRAINING_NOISE
-
-if TYPE_CHECKING:
-    from hetmarl.reproduce import Context
+from hetmarl.analysis.budget import at_iteration, count, over, paper_budget, run_budget
+from hetmarl.analysis.deployment import IDEAL, REAL_LIKE, deploy
+from hetmarl.analysis.noise_sweep import noise_sweep, write_csv
+from hetmarl.analysis.training_curves import training_curves
+from hetmarl.analysis.training_noise import final_mean, final_success, success_by_noise
+from hetmarl.errors import HetmarlError
+from hetmarl.evaluate import evaluate
+from hetmarl.paper.context import Context
+from hetmarl.paper.settings import FIGURE_SCENARIOS, PAPER_ITERATIONS
+from hetmarl.plots import plot_deployments, plot_noise_sweep, plot_success_by_noise, plot_training, plot_vector_fields
 
 MODELS = ["gppo", "hetgppo"]
 
 
 def runs_by_model(run_dirs: list[Path]) -> dict[str, list[Path]]:
-    from hetmarl.analysis import run_config
-
     groups: dict[str, list[Path]] = {}
     for d in run_dirs:
         groups.setdefault(run_config(d).model.name, []).append(d)
@@ -49,10 +53,6 @@ def _f(v, digits: int = 2) -> str:
 
 # ----------------------------------------------------------------------------- Fig. 3
 def fig3_vector_field(ctx: Context) -> None:
-    from hetmarl.analysis import reference_reward, run_config, vector_fields
-    from hetmarl.evaluate import evaluate
-    from hetmarl.plots import plot_vector_fields
-
     (scenario,) = FIGURE_SCENARIOS[ctx.name]
     by_model = runs_by_model(ctx.train(scenario, MODELS))
     order = [by_model["gppo"][0], by_model["hetgppo"][0]]
@@ -60,9 +60,12 @@ def fig3_vector_field(ctx: Context) -> None:
     plot_vector_fields(fields, ctx.out / "vector_fields.png", noise=0.3)
     ctx.figures.append(("Vector fields of the learned policies, without and with ±0.3 deployment noise", "vector_fields.png"))
     asym = {f.model: f.asymmetry for f in fields}
-    episodes = EPISODES[ctx.scale]
+    episodes = ctx.scale.episodes
     ret = {(m, s): evaluate(d, episodes, s, checkpoint="last")["reward_mean"] for m, d in zip(MODELS, order) for s in (0.0, 0.3)}
-    ref, ref_name = reference_reward(run_config(order[0]).env, episodes)  # het_mass always has its script
+    reference = reference_reward(run_config(order[0]).env, episodes)
+    if reference is None:
+        raise HetmarlError(f"{scenario} has no scripted reference team; Fig. 3 normalises by one")
+    ref, ref_name = reference
     ctx.notes.append(
         f"Returns are per-agent episode returns with mean actions over {episodes} episodes; reference = {ref_name}: {ref:.2f}."
     )
@@ -96,10 +99,6 @@ def fig3_vector_field(ctx: Context) -> None:
 
 # ----------------------------------------------------------------------------- Fig. 4
 def fig4_give_way(ctx: Context) -> None:
-    from hetmarl.analysis import run_config
-    from hetmarl.analysis.budget import at_iteration, count, over, paper_budget, run_budget
-    from hetmarl.plots import plot_training, training_curves
-
     (scenario,) = FIGURE_SCENARIOS[ctx.name]
     runs = ctx.train(scenario, MODELS)
     curves = training_curves(runs, metric="success")
@@ -114,9 +113,10 @@ def fig4_give_way(ctx: Context) -> None:
 
     def reached(m: str, paper_it: int) -> str:
         p = f"paper: ~{over(paper_it, paper, approx=True)}"
-        if first[m] is None:
+        it = first[m]
+        if it is None:
             return f"{m} did not reach mean success {V.SUCCESS_LEVEL:g} by {at_iteration(horizon, ours)} ({p})"
-        return f"{m} reached mean success {V.SUCCESS_LEVEL:g} at {at_iteration(first[m], ours)} ({p})"
+        return f"{m} reached mean success {V.SUCCESS_LEVEL:g} at {at_iteration(it, ours)} ({p})"
 
     ctx.progress += [reached("hetgppo", paper_het), reached("gppo", paper_gppo)]
     frames = lambda it: None if it is None else ours.frames_at(it)  # noqa: E731
@@ -144,24 +144,20 @@ def fig4_give_way(ctx: Context) -> None:
 
 # ----------------------------------------------------------------------------- Fig. 5
 def fig5_noise(ctx: Context) -> None:
-    from hetmarl.analysis import noise_sweep
-    from hetmarl.analysis.noise_sweep import write_csv
-    from hetmarl.plots import plot_noise_sweep
-
-    start, stop, n = NOISE_LEVELS[ctx.scale]
+    start, stop, n = ctx.scale.noise_levels
     levels = [start + (stop - start) * i / max(n - 1, 1) for i in range(n)]
     high = [s for s in levels if s >= 1.0]
     for scenario, label in zip(FIGURE_SCENARIOS[ctx.name], ("Scenario A", "Scenario B")):
         runs = ctx.train(scenario, MODELS)
-        if ctx.scale != "paper":  # one run per model: evaluations dominate the wall time here
+        if ctx.scale.preset != "paper":  # one run per model: evaluations dominate the wall time here
             runs = [ds[0] for ds in runs_by_model(runs).values()]
-        sweep = noise_sweep(runs, levels, EPISODES[ctx.scale], strict=False, deterministic=False)
+        sweep = noise_sweep(runs, levels, ctx.scale.episodes, strict=False, deterministic=False)
         plot_noise_sweep(sweep, ctx.out / f"noise_{scenario}.png")
         write_csv(sweep, ctx.out / f"noise_{scenario}.csv")
         ctx.figures.append((f"{label} ({scenario}): normalised reward under deployment noise", f"noise_{scenario}.png"))
         ctx.notes.append(
             f"{scenario}: 1 = {sweep.reference} (r_ref {sweep.r_ref:.3f}), 0 = uniform-random team (r_random {sweep.r_random:.3f}); "
-            f"policy actions {sweep.actions}, {EPISODES[ctx.scale]} episodes per run and level."
+            f"policy actions {sweep.actions}, {ctx.scale.episodes} episodes per run and level."
         )
         if not sweep.normalisable:
             ctx.notes.append(f"{scenario}: the reference does not beat the random team, so the normalised reward is undefined (NaN).")
@@ -198,9 +194,6 @@ ROT_KEYS = ("rollout/crossing_rot", "rollout/rot_rew")
 
 
 def fig6_passage_size(ctx: Context) -> None:
-    from hetmarl.analysis.training_noise import final_mean, final_success
-    from hetmarl.plots import plot_training, training_curves
-
     (scenario,) = FIGURE_SCENARIOS[ctx.name]
     runs = ctx.train(scenario, MODELS)
     curves = training_curves(runs, metric="success")
@@ -241,10 +234,8 @@ def fig6_passage_size(ctx: Context) -> None:
 
 # ----------------------------------------------------------------------------- Fig. 7
 def fig7_training_noise(ctx: Context) -> None:
-    from hetmarl.analysis.training_noise import plot_success_by_noise, success_by_noise
-
     (scenario,) = FIGURE_SCENARIOS[ctx.name]
-    runs = ctx.train(scenario, MODELS, {"env.obs_noise": TRAINING_NOISE[ctx.scale]})
+    runs = ctx.train(scenario, MODELS, {"env.obs_noise": ctx.scale.training_noise})
     rows = success_by_noise(runs)
     plot_success_by_noise(rows, ctx.out / "training_noise.png")
     ctx.figures.append((f"Success after training against training observation noise ({scenario})", "training_noise.png"))
@@ -267,11 +258,9 @@ def fig7_training_noise(ctx: Context) -> None:
 
 # ----------------------------------------------------------------------------- Fig. 8
 def fig8_deployment(ctx: Context) -> None:
-    from hetmarl.analysis.deployment import IDEAL, REAL_LIKE, deploy, plot_deployments
-
     (scenario,) = FIGURE_SCENARIOS[ctx.name]
     runs = runs_by_model(ctx.train(scenario, MODELS))
-    n, seconds = DEPLOY_RUNS[ctx.scale], DEPLOY_SECONDS[ctx.scale]
+    n, seconds = ctx.scale.deploy_runs, ctx.scale.deploy_seconds
     deployments = [deploy(runs[m][0], c, runs=n, seconds=seconds, checkpoint="best") for c in (IDEAL, REAL_LIKE) for m in MODELS]
     plot_deployments(deployments, ctx.out / "deployment.png", seconds)
     ctx.figures.append(("Task completion over time, ideal vs real-like (delay 2 steps, velocity noise ±0.15)", "deployment.png"))

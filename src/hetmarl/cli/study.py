@@ -1,12 +1,15 @@
-"""``hetmarl vector-field | noise-sweep | plot-training``: the paper's §6 evidence from trained runs.
+"""``hetmarl vector-field | noise-sweep | plot-training | deploy | plot-training-noise``: studying
+trained runs (the paper's §6-§7 evidence).
 
-The work is done by ``hetmarl.analysis`` and ``hetmarl.plots``; these handlers check the output
-path first (so a typo fails before minutes of evaluation), call them and report.
+The work is done by ``hetmarl.analysis`` (the data) and ``hetmarl.plots`` (the figures); these
+handlers check the output path first (so a typo fails before minutes of evaluation), call them
+and report.
 """
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 
 def _vector_field(args) -> int:
@@ -55,7 +58,8 @@ def _noise_sweep(args) -> int:
 
 def _plot_training(args) -> int:
     from hetmarl.analysis import run_config
-    from hetmarl.plots import check_figure_path, plot_training, training_curves
+    from hetmarl.analysis.training_curves import training_curves
+    from hetmarl.plots import check_figure_path, plot_training
 
     out = check_figure_path(args.out)
     curves = training_curves(args.run_dirs, args.metric, args.x)
@@ -66,7 +70,35 @@ def _plot_training(args) -> int:
     return 0
 
 
-def add_analysis_commands(sub) -> None:
+def _deploy(args) -> int:
+    from hetmarl.analysis.deployment import IDEAL, STAND_IN, Conditions, deploy
+    from hetmarl.plots import plot_deployments
+
+    real = Conditions("real-like", delay_steps=args.delay, vel_noise=args.vel_noise, obs_noise=args.obs_noise)
+    results = [
+        deploy(run, c, runs=args.runs, seconds=args.seconds, checkpoint=args.checkpoint) for c in (IDEAL, real) for run in args.run_dirs
+    ]
+    for d in results:
+        done, total = d.completed_within(args.seconds), len(d.completed_at)
+        print(f"{d.model} {d.run} {d.conditions.name}: {done}/{total} runs (separate resets) completed within {args.seconds:.0f} s")
+    out = plot_deployments(results, args.out, args.seconds)
+    print(f"completion: the authors' measure (x only, thresholds at ±2); real-like conditions: {STAND_IN}")
+    print(f"wrote {out}")
+    return 0
+
+
+def _plot_training_noise(args) -> int:
+    from hetmarl.analysis.training_noise import success_by_noise
+    from hetmarl.plots import plot_success_by_noise
+
+    rows = success_by_noise(args.run_dirs, args.window)
+    for r in rows:
+        print(f"{r['model']:8s} noise {r['obs_noise']:.2f}: success {r['success_mean']:.2f} ± {r['success_std']:.2f} ({r['runs']} runs)")
+    print(f"wrote {plot_success_by_noise(rows, args.out)}")
+    return 0
+
+
+def add_commands(sub) -> None:
     v = sub.add_parser("vector-field", help="policy of a 2-agent team as a vector field over (v1, v2) (paper Fig. 3)")
     v.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="2-agent runs of one scenario (e.g. het_mass)")
     v.add_argument("--noise", type=float, default=0.3, help="deployment noise of the second row's rollout (default 0.3)")
@@ -96,3 +128,20 @@ def add_analysis_commands(sub) -> None:
     t.add_argument("--x", choices=["iterations", "frames"], default="iterations")
     t.add_argument("--out", default="training.png", help="figure file (.png, .pdf, .svg)")
     t.set_defaults(func=_plot_training)
+
+    d = sub.add_parser("deploy", help="give_way under real-world-like conditions vs ideal (paper Fig. 8)")
+    d.add_argument("run_dirs", nargs="+")
+    d.add_argument("--runs", type=int, default=10)
+    d.add_argument("--seconds", type=float, default=60.0)
+    d.add_argument("--delay", type=int, default=2, help="control delay in 50 ms steps")
+    d.add_argument("--vel-noise", type=float, default=0.15, help="U(-s, s) noise on velocity estimates")
+    d.add_argument("--obs-noise", type=float, default=0.0)
+    d.add_argument("--checkpoint", default="last")
+    d.add_argument("--out", default="deployment.png")
+    d.set_defaults(func=_deploy)
+
+    t = sub.add_parser("plot-training-noise", help="success after training against training noise (paper Fig. 7)")
+    t.add_argument("run_dirs", nargs="+", type=Path)
+    t.add_argument("--window", type=int, default=5, help="last iterations averaged")
+    t.add_argument("--out", default="training_noise.png")
+    t.set_defaults(func=_plot_training_noise)

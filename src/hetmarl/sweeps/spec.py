@@ -1,4 +1,4 @@
-"""Sweeps: a grid of trainings from one YAML file, on worker processes or Ray, resumable.
+"""A sweep's specification: the YAML file, its validation, and its expansion into runs.
 
     name: fig7-training-noise      # default output directory: runs/sweeps/NAME
     scenario: joint_passage
@@ -20,22 +20,19 @@ Everything is validated before anything runs: the file's keys, every grid point 
 
 from __future__ import annotations
 
-import csv
 import hashlib
-import io
 import itertools
 import json
 import math
 import re
-from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from hetmarl.config import PRESETS, Config, config_from_dict, resolve_config, set_key
+from hetmarl.config import Config, load_yaml, set_key
 from hetmarl.errors import HetmarlError
+from hetmarl.presets import PRESETS, resolve_config
+from hetmarl.rundir import read_config
 
 SWEEP_KEYS = ("name", "scenario", "preset", "set", "grid", "seeds")
 RECORD_KEYS = ("runs",)
@@ -119,14 +116,7 @@ def load_sweep(source: str | Path | dict) -> SweepSpec:
     else:
         path = Path(source)
         where = f"sweep file {str(path)!r}"
-        if not path.is_file():
-            raise HetmarlError(f"{where} does not exist")
-        try:
-            data = yaml.safe_load(path.read_text())
-        except yaml.YAMLError as err:
-            raise HetmarlError(f"{where} is not valid YAML: {str(err).splitlines()[0]}") from None
-        if not isinstance(data, dict):
-            raise HetmarlError(f"{where} must hold a mapping with keys {', '.join(SWEEP_KEYS)}")
+        data = load_yaml(path, "sweep file")
     for key in data:
         if key not in SWEEP_KEYS + RECORD_KEYS:
             raise HetmarlError(f"{where}: unknown key {key!r}; valid keys: {', '.join(SWEEP_KEYS)}")
@@ -237,13 +227,12 @@ def default_out_dir(spec: SweepSpec) -> Path:
 
 def config_difference(run_dir: Path, cfg: Config) -> str | None:
     """The first key where run_dir/config.yaml differs from cfg (None: same config)."""
-    path = run_dir / "config.yaml"
-    if not path.is_file():
+    if not (run_dir / "config.yaml").is_file():
         return "it has no config.yaml"
     try:
-        theirs = _flat(config_from_dict(yaml.safe_load(path.read_text())).to_dict())
-    except (HetmarlError, yaml.YAMLError, AttributeError, TypeError) as err:
-        return f"its config.yaml is unreadable ({str(err).splitlines()[0]})"
+        theirs = _flat(read_config(run_dir / "config.yaml").to_dict())
+    except HetmarlError as err:
+        return f"its config.yaml is unreadable ({err})"
     ours = _flat(cfg.to_dict())
     for key in sorted(set(ours) | set(theirs)):
         if ours.get(key) != theirs.get(key):
@@ -288,67 +277,3 @@ def finished_outcome(run: RunSpec, run_dir: Path) -> RunOutcome | None:
         metrics=metrics,
         worker=result.get("worker", ""),
     )
-
-
-# --------------------------------------------------------------------------- running
-def run_sweep(
-    spec: SweepSpec | str | Path | dict,
-    out_dir: str | Path | None = None,
-    workers: int | None = None,
-    ray: str | None = None,
-    report: Callable[[RunOutcome], None] | None = None,
-) -> list[RunOutcome]:
-    """Train every unfinished run of the sweep; outcomes in expansion order.
-
-    ``workers``: parallel runs (default: the usable cores, at most the number of runs).
-    ``ray``: None for local worker processes; ``local`` (start Ray here), ``auto`` or an address
-    (join a cluster). ``report`` is called with each outcome as it arrives, skipped ones first.
-    """
-    spec = spec if isinstance(spec, SweepSpec) else load_sweep(spec)
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-        raise HetmarlError(f"--workers {workers!r} is out of range; it must be an integer >= 1")
-    if ray is not None and (not isinstance(ray, str) or not ray):
-        raise HetmarlError(f"--ray {ray!r} is not valid; give local, auto or a cluster address (host:port)")
-    runs = expand(spec)
-    from hetmarl import sweep_backends  # late: it imports this module
-
-    if ray is not None:
-        sweep_backends.import_ray()  # a missing Ray fails before any file is written
-    out = Path(out_dir if out_dir is not None else default_out_dir(spec)).resolve()  # workers may not share our cwd
-    outcomes: dict[str, RunOutcome] = {}
-    for run in runs:
-        done = finished_outcome(run, out / run.run_id)
-        if done is not None:
-            outcomes[run.run_id] = done
-    out.mkdir(parents=True, exist_ok=True)
-    record = {**spec.to_dict(), "runs": [{"run_id": r.run_id, "params": r.params, "seed": r.seed} for r in runs]}
-    from hetmarl.checkpoint import atomic_write_text  # late: imports torch
-
-    atomic_write_text(out / "sweep.yaml", yaml.safe_dump(record, sort_keys=False))
-    report = report or (lambda outcome: None)
-    for outcome in outcomes.values():
-        report(outcome)
-    pending = [r for r in runs if r.run_id not in outcomes]
-    if pending:
-        stream = sweep_backends.run_local(pending, out, workers) if ray is None else sweep_backends.run_ray(pending, out, workers, ray)
-        for outcome in stream:
-            outcomes[outcome.run_id] = outcome
-            report(outcome)
-    ordered = [outcomes[r.run_id] for r in runs]
-    atomic_write_text(out / "summary.csv", summary_csv(spec, ordered))
-    return ordered
-
-
-SUMMARY_METRICS = ("rollout/reward_mean", "rollout/reward_std", "rollout/success", "time/elapsed_s")
-
-
-def summary_csv(spec: SweepSpec, outcomes: Iterable[RunOutcome]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    metric_columns = [m.split("/")[1] for m in SUMMARY_METRICS]
-    w.writerow(["run_id", "status", "seed", *spec.grid, "iterations", "frames", *metric_columns, "error", "run_dir"])
-    for o in outcomes:
-        metrics = ["" if math.isnan(o.metrics.get(m, math.nan)) else o.metrics[m] for m in SUMMARY_METRICS]
-        params = [json.dumps(v) if not isinstance(v, str) else v for v in o.run.params.values()]
-        w.writerow([o.run_id, o.status, o.run.seed, *params, o.iterations, o.frames, *metrics, o.error or "", o.run_dir])
-    return buf.getvalue()

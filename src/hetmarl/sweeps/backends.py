@@ -20,9 +20,10 @@ from collections.abc import Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
+from typing import Any
 
 from hetmarl.errors import HetmarlError
-from hetmarl.sweep import RESULT_FILE, RunOutcome, RunSpec, config_difference, finished_outcome
+from hetmarl.sweeps.spec import RESULT_FILE, RunOutcome, RunSpec, config_difference, finished_outcome
 
 
 def usable_cores() -> int:
@@ -117,7 +118,7 @@ def run_local(runs: list[RunSpec], out: Path, workers: int | None) -> Iterator[R
     pool = ProcessPoolExecutor(n, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(),))
     # No more runs submitted than there are workers: the pool hands queued runs to its workers
     # even after a Ctrl-C, which stops only the runs in flight.
-    queue, in_flight = list(runs), {}
+    queue, in_flight = list(runs), dict[Any, RunSpec]()
     try:
         while queue or in_flight:
             while queue and len(in_flight) < n:
@@ -167,7 +168,7 @@ def run_ray(runs: list[RunSpec], out: Path, workers: int | None, address: str) -
         task = ray.remote(num_cpus=1)(run_one)
         # On a cluster, --workers caps the runs in flight; otherwise Ray schedules by free CPUs.
         limit = workers or len(runs)
-        queue, in_flight = list(runs), {}
+        queue, in_flight = list(runs), dict[Any, RunSpec]()
         while queue or in_flight:
             while queue and len(in_flight) < limit:
                 run = queue.pop(0)

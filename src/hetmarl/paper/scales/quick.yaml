@@ -1,0 +1,21 @@
+# hetmarl reproduce NAME --scale quick: what fits a 2-core laptop (minutes to about an hour per
+# figure). Copy this file, change it and pass the copy: `--scale my_scale.yaml`.
+description: fits a 2-core laptop
+preset: fast
+judged: true
+set: {}
+# Iterations come from each scenario's `fast` budget (the scenario registry, `hetmarl
+# scenarios`), the one place that owns them: het_mass 40, give_way 120 (HetGPPO needed 62 and 86
+# before the position copy), give_way_paper 150 (4.5 M frames, half the ~9 M frames GPPO needed
+# in the paper), joint_passage_size 100, joint_passage 40 (its simulator step takes 76 ms).
+scenarios:
+  het_mass: {seeds: [0]}
+  give_way: {seeds: [0]}           # only Fig. 8 trains it; it deploys one model of each kind
+  give_way_paper: {seeds: [0]}
+  joint_passage_size: {seeds: [0]}
+  joint_passage: {seeds: [0]}
+training_noise: [0.0, 0.2]
+noise_levels: [0.0, 2.0, 9]
+episodes: 50
+deploy_runs: 10
+deploy_seconds: 60.0

@@ -1,0 +1,94 @@
+"""The one reader of a run directory.
+
+A run directory (written by ``hetmarl.train``) holds::
+
+    config.yaml          the fully resolved config
+    metrics.csv          one row per iteration
+    checkpoints/         iter_NNNNNN.pt (the last few) and best.pt
+    tensorboard/         TensorBoard events
+
+Every command that studies a run reads it through ``RunDir``, so a damaged file is reported the
+same way everywhere: one ``HetmarlError`` line naming the file and what is wrong with it.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+from pathlib import Path
+
+import yaml
+
+from hetmarl.checkpoint import load_checkpoint, resolve_checkpoint
+from hetmarl.config import Config
+from hetmarl.errors import HetmarlError
+from hetmarl.logger import read_metrics
+from hetmarl.presets import checked_config_from_dict
+
+CONFIG_FILE = "config.yaml"
+METRICS_FILE = "metrics.csv"
+CONFIG_SECTIONS = ("env", "model", "ppo", "train", "preset")
+"""Top-level keys of every config.yaml train has written (``Config.to_dict``)."""
+
+
+class RunDir:
+    """A run directory: its config (read once), its metrics and its checkpoints by name."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        if not (self.path / CONFIG_FILE).is_file():
+            raise HetmarlError(f"{str(self.path)!r} is not a run directory (no {CONFIG_FILE})")
+
+    def __repr__(self) -> str:
+        return f"RunDir({str(self.path)!r})"
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    @cached_property
+    def config(self) -> Config:
+        return read_config(self.path / CONFIG_FILE)
+
+    def metrics(self) -> list[dict[str, float]]:
+        """Rows of metrics.csv ([] when the run has not finished an iteration yet)."""
+        path = self.path / METRICS_FILE
+        return read_metrics(path) if path.is_file() else []
+
+    def checkpoint_path(self, which: str = "last") -> Path:
+        """``last``, ``best``, an iteration number or a file name under checkpoints/."""
+        return resolve_checkpoint(self.path, which)
+
+    def load_checkpoint(self, which: str = "last") -> tuple[dict, Path]:
+        """The checked checkpoint state and the file it came from."""
+        path = self.checkpoint_path(which)
+        return load_checkpoint(path), path
+
+
+def open_runs(paths) -> list[RunDir]:
+    return [RunDir(p) for p in paths]
+
+
+def read_config(path: str | Path) -> Config:
+    """A config.yaml as a fully checked Config; a damaged file is one line naming it."""
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+        data = yaml.safe_load(text)
+    except UnicodeDecodeError:
+        raise HetmarlError(f"{str(path)!r} is not a text file (not valid UTF-8)") from None
+    except yaml.YAMLError as err:
+        raise HetmarlError(f"{str(path)!r} is not valid YAML: {err}".splitlines()[0]) from None
+    except OSError as err:
+        raise HetmarlError(f"{str(path)!r} cannot be read: {err.strerror}") from None
+    if not isinstance(data, dict):
+        kind = "empty" if data is None else f"a {type(data).__name__}, not a mapping of config sections"
+        raise HetmarlError(f"{str(path)!r} is {kind}")
+    # train writes every section, preset last: a missing one means a cut file, which would
+    # otherwise load with defaults in place of the run's own values.
+    missing = [key for key in CONFIG_SECTIONS if key not in data]
+    if missing:
+        raise HetmarlError(f"{str(path)!r} lacks {', '.join(missing)}: a run's config.yaml has every section (a truncated file?)")
+    try:
+        return checked_config_from_dict(data)
+    except HetmarlError as err:
+        raise HetmarlError(f"{str(path)!r}: {err}") from None

@@ -1,0 +1,25 @@
+"""torch's CPU thread count, changed only for the duration of a ``with`` block.
+
+``torch.set_num_threads`` is process-wide: a library call that sets it and returns leaves the
+caller's program running at a thread count it never chose.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import torch
+
+
+@contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run the block with ``n`` torch CPU threads, then restore the previous count (also on errors)."""
+    previous = torch.get_num_threads()
+    if n != previous:  # setting it costs a thread-pool resize; skip when nothing changes
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if torch.get_num_threads() != previous:
+            torch.set_num_threads(previous)

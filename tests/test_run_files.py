@@ -1,0 +1,113 @@
+"""What a run leaves behind: file modes, checkpoints by wall-clock, restarts, and no process-wide state."""
+
+import os
+import stat
+
+import pytest
+import torch
+
+from conftest import tiny_config
+from hetmarl.checkpoint import CheckpointDir, atomic_write_text, current_umask, save_checkpoint
+from hetmarl.curriculum import Callback
+from hetmarl.errors import HetmarlError
+from hetmarl.evaluate import evaluate
+from hetmarl.logger import read_metrics
+from hetmarl.threads import torch_threads
+from hetmarl.train import train
+from test_checkpoint import comparable
+
+
+def mode_of(path):
+    return stat.S_IMODE(path.stat().st_mode)
+
+
+@pytest.mark.parametrize("umask, mode", [(0o022, 0o644), (0o077, 0o600)])
+def test_written_files_follow_the_umask(tmp_path, umask, mode):
+    old = os.umask(umask)
+    try:
+        assert current_umask() == umask
+        atomic_write_text(tmp_path / "report.md", "text")
+        save_checkpoint(tmp_path / "c.pt", {"x": torch.ones(1)})
+    finally:
+        os.umask(old)
+    assert mode_of(tmp_path / "report.md") == mode
+    assert mode_of(tmp_path / "c.pt") == mode
+
+
+def saved_iterations(run_dir):
+    return [int(p.stem.split("_")[1]) for p in CheckpointDir(run_dir, 1).iteration_files()]
+
+
+def test_checkpoints_by_elapsed_time_change_nothing_learned(tmp_path):
+    # Keep every file, so the directory shows every save.
+    by_time = tiny_config(extra=["train.checkpoint_every=1000", "train.checkpoint_seconds=1e-9", "train.keep_checkpoints=100"])
+    by_count = tiny_config(extra=["train.checkpoint_every=2", "train.checkpoint_seconds=0", "train.keep_checkpoints=100"])
+    a = train(by_time, out=tmp_path / "time", tensorboard=False)
+    b = train(by_count, out=tmp_path / "count", tensorboard=False)
+    assert saved_iterations(a.run_dir) == [1, 2, 3]
+    assert saved_iterations(b.run_dir) == [2, 3]
+    assert comparable(read_metrics(a.run_dir / "metrics.csv")) == comparable(read_metrics(b.run_dir / "metrics.csv"))
+
+
+def test_checkpoint_seconds_must_be_a_non_negative_number():
+    with pytest.raises(HetmarlError, match="train.checkpoint_seconds"):
+        tiny_config(extra=["train.checkpoint_seconds=-1"])
+
+
+class Killed(Exception):
+    """Stands in for SIGKILL: nothing in train() saves on it."""
+
+
+class KillAt(Callback):
+    def __init__(self, iteration):
+        self.iteration = iteration
+
+    def on_iteration_start(self, trainer, iteration):
+        if iteration == self.iteration:
+            raise Killed
+
+
+def test_run_killed_before_its_first_checkpoint_starts_again(tmp_path):
+    extra = ["train.checkpoint_every=1000", "train.checkpoint_seconds=0"]
+    fresh = train(tiny_config(extra=extra), out=tmp_path / "fresh", tensorboard=False)
+    cut = tmp_path / "cut"
+    with torch_threads(3), pytest.raises(Killed):
+        try:
+            train(tiny_config(extra=extra), out=cut, tensorboard=False, callbacks=[KillAt(2)])
+        finally:
+            assert torch.get_num_threads() == 3  # restored on the way out of a failure too
+    assert saved_iterations(cut) == [] and len(read_metrics(cut / "metrics.csv")) == 2
+    (cut / "tensorboard").mkdir()
+    (cut / "tensorboard" / "events.out.tfevents.lost").write_text("stale")
+
+    result = train(resume=cut, tensorboard=False)
+    assert result.iterations == 3 and saved_iterations(cut) == [3]
+    assert not (cut / "tensorboard").exists()  # the lost attempt's events would mix with the new ones
+    assert comparable(read_metrics(cut / "metrics.csv")) == comparable(read_metrics(fresh.run_dir / "metrics.csv"))
+
+
+@pytest.mark.parametrize("make", [lambda p: p, lambda p: p.mkdir() or p])
+def test_resume_without_a_config_is_one_clear_error(tmp_path, make):
+    run_dir = make(tmp_path / "not_a_run")
+    with pytest.raises(HetmarlError, match="no config.yaml"):
+        train(resume=run_dir, tensorboard=False)
+
+
+def test_train_and_evaluate_leave_the_caller_state_alone(tmp_path):
+    cfg = tiny_config(extra=["train.iterations=3"])
+    before = cfg.to_dict()
+    with torch_threads(3):
+        result = train(cfg, out=tmp_path / "run", tensorboard=False, iterations=2)
+        assert torch.get_num_threads() == 3
+        evaluate(result.run_dir, episodes=4)
+        assert torch.get_num_threads() == 3
+    assert result.iterations == 2
+    assert cfg.to_dict() == before  # iterations=2 went to the run's copy only
+
+
+def test_torch_threads_restores_on_error():
+    previous = torch.get_num_threads()
+    with pytest.raises(RuntimeError), torch_threads(previous + 1):
+        assert torch.get_num_threads() == previous + 1
+        raise RuntimeError
+    assert torch.get_num_threads() == previous
