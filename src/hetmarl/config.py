@@ -62,7 +62,7 @@ class EnvConfig:
 @dataclass
 class ModelConfig:
     name: str = "hetgppo"
-    """Model family: gppo, hetgppo, ippo, gppo-index, mappo (see ``hetmarl.models``)."""
+    """Model family: gppo, hetgppo, ippo, gppo-index, mappo, dico (see ``hetmarl.models``)."""
     hidden: int = 48
     """Width of every hidden layer. The paper's runs used 128; 48 solves its scenarios on a laptop
     and keeps a paper-preset iteration under 14 s on 2 cores (64: about 18 s)."""
@@ -83,6 +83,17 @@ class ModelConfig:
     """How messages from the neighbourhood are combined: sum or mean."""
     init_std: float = 1.0
     """Initial action std, in units of each agent's action range (1.0 explores all of it)."""
+    snd_target: float = -1.0
+    """``dico`` only: the team's SND (System Neural Diversity, the mean pairwise W2 distance of
+    the agents' action distributions) that DiCo holds it at, in the policy's normalised action
+    units (before each agent's ``u_range``, the units of ``hetero/snd``). 0: a homogeneous team;
+    negative: unconstrained (the deviations act unscaled). The other families ignore it."""
+    snd_tau: float = 0.01
+    """``dico`` only: weight of each new measurement in the running SND estimate the deviations
+    are scaled by, one soft update per gradient step (0.01: the authors', whose iterations take
+    hundreds of steps). The estimate lags deviations that grow, and the team's SND overshoots
+    the target by about that lag: with an iteration of a few dozen steps (the fast preset) 0.1
+    keeps up (measurements in ``hetmarl.models.dico``)."""
 
 
 @dataclass
@@ -143,6 +154,12 @@ class TrainConfig:
     wandb: str | None = None
     """Weights & Biases project to also log the metrics to. None: off. Logs offline (synced later
     with ``wandb sync``) when there is no network or WANDB_MODE=offline. Needs the ``wandb`` extra."""
+    snd_every: int = 0
+    """Log ``hetero/snd`` (System Neural Diversity, docs/heterogeneity.md) every N iterations,
+    measured on up to 2 000 of the iteration's own rollout observations; 0: off. Off by default
+    because it is extra work each time (one forward pass per agent over those observations: about
+    10 ms of CPU for a 2-agent team, benchmarks/bench_snd.py) that tells nothing for a
+    shared-parameter model, whose SND is 0 by definition."""
 
 
 @dataclass
@@ -183,6 +200,9 @@ class Config:
         _non_negative_int("model.head_layers", m.head_layers)
         _non_negative_int("model.edge_layers", m.edge_layers)
         _in_open_unit("model.init_std", m.init_std, upper=math.inf)
+        if not math.isfinite(m.snd_target):
+            raise HetmarlError(f"model.snd_target={m.snd_target!r} is out of range; it must be a finite number (negative: unconstrained)")
+        _in_open_unit("model.snd_tau", m.snd_tau, upper=1.0)
         _positive_int("ppo.batch_size", p.batch_size)
         _positive_int("ppo.minibatch_size", p.minibatch_size)
         _positive_int("ppo.epochs", p.epochs)
@@ -202,6 +222,7 @@ class Config:
         _positive_int("train.checkpoint_every", t.checkpoint_every)
         _positive_int("train.keep_checkpoints", t.keep_checkpoints)
         _non_negative("train.checkpoint_seconds", t.checkpoint_seconds)
+        _non_negative_int("train.snd_every", t.snd_every)
         if t.wandb is not None and (not t.wandb.strip() or any(c in t.wandb for c in "/\\#?%:")):
             raise HetmarlError(f"train.wandb={t.wandb!r} is not a W&B project name: it must be non-empty, without / \\ # ? % :")
         return self

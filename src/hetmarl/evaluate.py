@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import torch
@@ -38,6 +38,24 @@ def policy_for(cfg: Config, state: dict, env: TeamEnv) -> torch.nn.Module:
     return model.eval()
 
 
+def seeded_rounds(
+    env_cfg: EnvConfig, model_for: Callable[[TeamEnv], torch.nn.Module], episodes: int, seed: int = EVAL_SEED, device: str = "cpu"
+) -> Iterator[tuple[TeamEnv, torch.nn.Module, int]]:
+    """(env, model, round seed) for each of the resets that ``episodes`` seeded episodes are spread
+    over (see ``play``), the env seeded with the round seed right before it is handed out."""
+    from hetmarl.envs import spec_for
+
+    rounds = max(1, min(spec_for(env_cfg.scenario).eval_rounds, episodes))
+    sizes = [episodes // rounds + (r < episodes % rounds) for r in range(rounds)]
+    env: TeamEnv | None = None
+    for r, size in enumerate(sizes):
+        if env is None or env.num_envs != size:
+            env = TeamEnv(env_cfg, num_envs=size, device=device, seed=seed)
+            model = model_for(env)
+        env.seed(seed + r)  # VMAS keeps one RNG for the process: seed right before the reset
+        yield env, model, seed + r
+
+
 def play(
     env_cfg: EnvConfig,
     model_for: Callable[[TeamEnv], torch.nn.Module],
@@ -52,18 +70,9 @@ def play(
     ``eval_rounds`` resets (seeds ``seed``, ``seed + 1``, ...) because some scenarios draw their
     randomness once per reset for the whole batch.
     """
-    from hetmarl.envs import spec_for
-
-    rounds = max(1, min(spec_for(env_cfg.scenario).eval_rounds, episodes))
-    sizes = [episodes // rounds + (r < episodes % rounds) for r in range(rounds)]
-    env: TeamEnv | None = None
     parts: list[EpisodeStats] = []
-    for r, size in enumerate(sizes):
-        if env is None or env.num_envs != size:
-            env = TeamEnv(env_cfg, num_envs=size, device=device, seed=seed)
-            model = model_for(env)
-        env.seed(seed + r)  # VMAS keeps one RNG for the process: seed right before the reset
-        generator = torch.Generator(device=env.device).manual_seed(seed + r)
+    for env, model, round_seed in seeded_rounds(env_cfg, model_for, episodes, seed, device):
+        generator = torch.Generator(device=env.device).manual_seed(round_seed)
         parts.append(collect(env, model, env_cfg.episode_steps, generator, deterministic=deterministic)[1])
     successes = [p.success for p in parts if p.success is not None]
     success = torch.cat(successes) if successes else None

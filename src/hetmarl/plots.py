@@ -14,7 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from hetmarl.analysis.deployment import Deployment
+from hetmarl.analysis.snd import SNDResult
 from hetmarl.analysis.training_curves import Curve
+from hetmarl.analysis.typing_diagnosis import TypingDiagnosis
 from hetmarl.checkpoint import atomic_write_bytes
 from hetmarl.errors import HetmarlError
 
@@ -172,4 +174,54 @@ def plot_success_by_noise(rows: list[dict], out: str | Path) -> Path:
     ax.set_ylabel("success after training")
     ax.set_ylim(-0.05, 1.05)
     ax.legend()
+    return save_figure(fig, out)
+
+
+# --------------------------------------------------------------------------- heterogeneity (SND, typing)
+def plot_snd(result: SNDResult, out: str | Path) -> Path:
+    """Heatmap of the pairwise distances d(i, j) behind a run's SND."""
+    d = np.asarray(result.matrix, dtype=np.float64)
+    n = len(d)
+    fig, axes = new_figure(1, 1, (1.2 * n + 2.6, 1.0 * n + 1.8))
+    ax = axes[0, 0]
+    image = ax.imshow(d, cmap="viridis", vmin=0.0, vmax=max(float(d.max()), 1e-12))
+    for i in range(n):
+        for j in range(n):
+            ax.text(j, i, f"{d[i, j]:.3g}", ha="center", va="center", fontsize=8, color="w" if d[i, j] < 0.6 * d.max() else "k")
+    ax.set(xticks=range(n), yticks=range(n), xlabel="agent j", ylabel="agent i")
+    ax.set_title(f"{result.model} on {result.scenario}: SND {result.value:.4f}", fontsize=9)
+    fig.colorbar(image, ax=ax, label="d(i, j): mean W2, team of copies of i vs of j")
+    fig.text(0.5, -0.02, f"{Path(result.run).name}, {result.observations} team observations", ha="center", va="top", fontsize=8)
+    return save_figure(fig, out)
+
+
+def plot_typing(result: TypingDiagnosis, out: str | Path) -> Path:
+    """Three panels: SND beside apparent heterogeneity, the swap test, role flips against noise."""
+    fig, axes = new_figure(1, 3, (13.5, 3.8))
+    color = model_color(result.model)
+    ax = axes[0, 0]
+    ax.bar(["SND\n(same input)", "apparent\n(own input)"], [result.snd, result.apparent], color=[color, "0.6"])
+    ax.set_ylabel("mean W2 over pairs")
+    ax.set_title(result.reading().split(":")[-1].strip(), fontsize=9)
+
+    ax = axes[0, 1]
+    x = np.arange(len(result.returns))
+    ax.bar(x - 0.2, result.returns, 0.4, color=color, label="unswapped")
+    ax.bar(x + 0.2, result.swapped_returns, 0.4, color="0.6", label=f"agents {result.swap_agents[0]}, {result.swap_agents[1]} swapped")
+    ax.set(xticks=x, xticklabels=[f"agent {k}" for k in x], ylabel=f"return from step {result.swap_step}")
+    title = "swap test"
+    if result.success is not None and result.swapped_success is not None:
+        title += f": success {result.success:.2f} -> {result.swapped_success:.2f}"
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+
+    ax = axes[0, 2]
+    if result.flips is not None:
+        ax.plot(result.levels, result.flips, marker="o", color=color, label="role flips")
+    ax.set(xlabel="observation noise s (U(-s, s))", ylabel="fraction of steps with a role flip", ylim=(-0.02, 1.02))
+    twin = ax.twinx()
+    twin.plot(result.levels, result.noisy_returns, marker=".", ls="--", color="0.4", label="return")
+    twin.set_ylabel("per-agent episode return (dashed)")
+    ax.set_title("role flips under noise" if result.flips is not None else "role flips: skipped (team too large)", fontsize=9)
+    fig.suptitle(f"{result.model} on {result.scenario} ({Path(result.run).name}): typing diagnosis", fontsize=10)
     return save_figure(fig, out)

@@ -4,7 +4,8 @@ The loop reads in the order it runs. Each iteration:
 
   1. seed the simulator and the sampler from (seed, iteration), so a resumed run replays exactly
   2. let callbacks (curricula) adjust the scenario
-  3. collect one batch of whole episodes with the current policy
+  3. collect one batch of whole episodes with the current policy (and, every ``snd_every``
+     iterations, measure its SND on them)
   4. per-agent GAE, then ``epochs`` passes of minibatch PPO; adapt the KL coefficient
   5. log metrics (CSV + TensorBoard), snapshot the state, write checkpoints when due
 
@@ -33,10 +34,16 @@ from hetmarl.envs import EnvSignature, TeamEnv
 from hetmarl.errors import HetmarlError
 from hetmarl.logger import MetricsLogger
 from hetmarl.models import build_model
+from hetmarl.models.diversity import snd, spread_sample
 from hetmarl.ppo import NonFiniteError, collect, make_batch, update
+from hetmarl.ppo.update import kl_coefficients
 from hetmarl.presets import check_config
 from hetmarl.rundir import read_config
 from hetmarl.threads import torch_threads
+
+SND_OBSERVATIONS = 2_000
+"""Team observations of an iteration's rollout that ``hetero/snd`` is measured on: enough for a
+mean over states to settle, few enough to cost little beside the iteration."""
 
 
 class TrainingInterrupted(Exception):
@@ -100,7 +107,10 @@ class Trainer:
         self.iteration = 0
         self.frames = 0
         self.elapsed = 0.0
-        self.kl_coeff = cfg.ppo.kl_coeff
+        # One KL coefficient per agent where agents have their own parameters (ppo/update.py).
+        self.kl_coeff = kl_coefficients(cfg.ppo.kl_coeff, 1 if self.model.family.shared else self.env.n_agents)
+        if self.model.deviations is not None:  # dico: a measured SND estimate before the first rollout acts on it
+            self.model.track_diversity(self.env.reset())
         self.best_reward = -math.inf
 
     # ------------------------------------------------------------------ state
@@ -112,7 +122,7 @@ class Trainer:
             "elapsed_s": self.elapsed,
             "model": self.model.state_dict(),
             "optimizer": self.optimizer.state_dict(),
-            "kl_coeff": self.kl_coeff,
+            "kl_coeff": self.kl_coeff.clone(),
             "best_reward": self.best_reward,
             "callbacks": [cb.state_dict() for cb in self.callbacks],
             "signature": vars(self.env.signature),
@@ -125,7 +135,9 @@ class Trainer:
         self.optimizer.load_state_dict(state["optimizer"])
         self.iteration, self.frames = int(state["iteration"]), int(state["frames"])
         self.elapsed = float(state.get("elapsed_s", 0.0))
-        self.kl_coeff, self.best_reward = float(state["kl_coeff"]), float(state["best_reward"])
+        # A checkpoint from before per-agent coefficients holds one float: every agent starts from it.
+        self.kl_coeff = kl_coefficients(state["kl_coeff"], len(self.kl_coeff))
+        self.best_reward = float(state["best_reward"])
         for cb, cb_state in zip(self.callbacks, state.get("callbacks", [])):
             cb.load_state_dict(cb_state)
 
@@ -144,11 +156,14 @@ class Trainer:
         with torch_threads(cfg.train.threads):
             rollout, episodes = collect(self.env, self.model, cfg.env.episode_steps, self.sampler)
         t1 = time.perf_counter()
+        hetero = self.measure_diversity(rollout.obs) if cfg.train.snd_every else {}
+        t_update = time.perf_counter()
         self.model.train()
         # Big minibatch matmuls use every core well; the simulator's small ops do not.
         with torch_threads(self.update_threads):
             batch = make_batch(rollout, cfg.ppo)
-            self.kl_coeff, stats = update(self.model, self.optimizer, batch, cfg.ppo, self.kl_coeff, self.shuffler)
+            track = self.model.track_diversity  # dico's SND estimate follows every gradient step
+            self.kl_coeff, stats = update(self.model, self.optimizer, batch, cfg.ppo, self.kl_coeff, self.shuffler, track)
         t2 = time.perf_counter()
 
         self.iteration += 1
@@ -166,13 +181,30 @@ class Trainer:
             "time/fps": rollout.frames / (t2 - t0),
             "time/collect_fps": rollout.frames / (t1 - t0),
             "time/collect_s": t1 - t0,
-            "time/update_s": t2 - t1,
+            "time/update_s": t2 - t_update,
             "time/elapsed_s": self.elapsed,
+            **hetero,
         }
         for cb in self.callbacks:
             cb.on_iteration_end(self, self.iteration - 1, metrics)
             metrics.update(cb.metrics())
         return metrics
+
+    def measure_diversity(self, obs: torch.Tensor) -> dict[str, float]:
+        """``hetero/snd`` of the policy that collected ``obs``, every ``snd_every`` iterations.
+
+        The column is written on every row (NaN between measurements) because metrics.csv takes
+        its columns from the first row. The subsample is evenly spaced, not drawn, and the
+        forward passes sample nothing, so no RNG stream moves: a run learns the same with it on.
+        """
+        if (self.iteration + 1) % self.cfg.train.snd_every:
+            return {"hetero/snd": math.nan, "time/snd_s": math.nan}
+        t0 = time.perf_counter()
+        # Small matmuls, like collection's: one thread (``train.threads``) beats several. The model
+        # is still in eval mode, as it collected.
+        with torch_threads(self.cfg.train.threads):
+            value = snd(self.model, spread_sample(obs, SND_OBSERVATIONS))
+        return {"hetero/snd": value, "time/snd_s": time.perf_counter() - t0}
 
 
 def _episode_mean(values: torch.Tensor, success: torch.Tensor | None, over_successes: bool) -> float:

@@ -5,6 +5,8 @@
 | ``cli.running``           | train, eval, render, scenarios                                  |
 | ``cli.study``             | vector-field, noise-sweep, plot-training, deploy, plot-training-noise |
 | ``cli.experiments``       | sweep, reproduce                                                |
+| ``cli.deployment``        | export                                                          |
+| ``cli.heterogeneity``     | snd, typing, taxonomy                                           |
 
 Every user error ends as one line on stderr and exit status 2 (Ctrl-C during training: 130,
 after saving the last completed iteration). Each group imports its heavy modules (torch, VMAS)
@@ -18,7 +20,7 @@ import sys
 
 from hetmarl.errors import HetmarlError
 
-COMMAND_GROUPS = ("running", "study", "experiments")
+COMMAND_GROUPS = ("running", "study", "experiments", "deployment", "heterogeneity")
 
 
 class Parser(argparse.ArgumentParser):
@@ -29,11 +31,11 @@ class Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from hetmarl.cli import experiments, running, study
+    from hetmarl.cli import deployment, experiments, heterogeneity, running, study
 
     p = Parser(prog="hetmarl", description="Train and study heterogeneous multi-robot teams (GPPO / HetGPPO on VMAS).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
-    for group in (running, study, experiments):
+    for group in (running, study, experiments, deployment, heterogeneity):
         group.add_commands(sub)
     return p
 

@@ -7,6 +7,10 @@
 | ippo        | shared     | none          | local (from z_i)                |
 | gppo-index  | shared     | GNN           | local; one-hot agent index in the encoder input (explicit typing, §6.1) |
 | mappo       | shared     | none          | central: all agents' observations |
+| dico        | shared + per-agent deviations | GNN | local, from the shared network's h_i |
+
+``dico`` (models/dico.py) adds to a gppo network per-agent networks of the same architecture whose
+mean deviations are scaled so that the team's SND equals ``model.snd_target``.
 
 Every network sees an observation without its absolute position ``obs[pos_slice]`` (that enters
 through the relative edge features), so the team's output is invariant to translations, unless
@@ -24,6 +28,7 @@ import torch
 from torch import nn
 
 from hetmarl.config import ModelConfig, check_choice
+from hetmarl.models.dico import ESTIMATE_OBSERVATIONS, Deviations
 from hetmarl.models.gnn import AGGREGATIONS, MessagePassing
 from hetmarl.models.layers import ACTIVATIONS, AgentLinear, AgentMLP
 
@@ -36,6 +41,8 @@ class Family:
     comm: bool
     index: bool = False
     central_critic: bool = False
+    deviations: bool = False
+    """DiCo: the network is shared, and per-agent networks add scaled mean deviations to it."""
 
 
 MODELS: dict[str, Family] = {
@@ -44,6 +51,7 @@ MODELS: dict[str, Family] = {
     "ippo": Family(shared=True, comm=False),
     "gppo-index": Family(shared=True, comm=True, index=True),
     "mappo": Family(shared=True, comm=False, central_critic=True),
+    "dico": Family(shared=False, comm=True, deviations=True),
 }
 
 
@@ -74,7 +82,7 @@ class ActorCritic(nn.Module):
         self.family = MODELS[cfg.name]
         self.n_agents, self.obs_dim, self.act_dim = n_agents, obs_dim, act_dim
         self.pos_slice, self.vel_slice = pos_slice, vel_slice
-        groups = 1 if self.family.shared else n_agents
+        groups = 1 if self.family.shared or self.family.deviations else n_agents
         h, act = cfg.hidden, cfg.activation
         keep = [k for k in range(obs_dim) if not pos_slice.start <= k < pos_slice.stop]
         self.register_buffer("keep", torch.tensor(keep), persistent=False)
@@ -94,9 +102,11 @@ class ActorCritic(nn.Module):
             self.critic = AgentMLP(1, 1, n_agents * obs_dim, h, n_agents, cfg.head_layers + 1, act, activate_last=False, last_gain=1.0)
         else:
             self.value_head = AgentMLP(groups, n_agents, h, h, 1, cfg.head_layers + 1, act, activate_last=False, last_gain=1.0)
+        self.deviations = Deviations(cfg, n_agents, len(keep), act_dim, comm_range) if self.family.deviations else None
 
     def forward(self, obs: torch.Tensor):
-        x = obs.index_select(-1, self.keep)
+        nodes = obs.index_select(-1, self.keep)
+        x = nodes
         if self.family.index:
             x = torch.cat([x, self.agent_index.expand(*obs.shape[:-1], self.n_agents)], dim=-1)
         hidden = self.encoder(x)
@@ -107,12 +117,23 @@ class ActorCritic(nn.Module):
         # environment applies, where exploration noise no longer changes the executed action and
         # learning stalls (seen on give_way: an agent pinned against the recess wall).
         mean = torch.tanh(out[..., : self.act_dim])
+        if self.deviations is not None:
+            # After the squash, so the SND in action units is exactly r |Delta_i - Delta_j| (dico.py).
+            mean = mean + self.deviations.scale() * self.deviations(nodes, obs[..., self.pos_slice], obs[..., self.vel_slice])
         log_std = out[..., self.act_dim :].clamp(LOG_STD_MIN, LOG_STD_MAX)
         if self.family.central_critic:
             value = self.critic(obs.flatten(-2).unsqueeze(-2)).squeeze(-2)
         else:
             value = self.value_head(hidden).squeeze(-1)
         return mean, log_std, value
+
+    def track_diversity(self, obs: torch.Tensor) -> None:
+        """dico: soft-update the running SND estimate of the deviations from up to 512 team
+        observations of ``obs [..., A, obs_dim]``. The other families keep no estimate."""
+        if self.deviations is None:
+            return
+        flat = obs.reshape(-1, *obs.shape[-2:])[:ESTIMATE_OBSERVATIONS]
+        self.deviations.track(flat.index_select(-1, self.keep), flat[..., self.pos_slice], flat[..., self.vel_slice])
 
 
 def build_model(cfg: ModelConfig, env) -> ActorCritic:

@@ -3,17 +3,26 @@
 Losses are averaged over agents (as the reference implementation did), advantages are
 standardised per agent over the whole batch, and the KL coefficient is adapted once per
 iteration from the mean KL of its minibatches.
+
+A model with per-agent parameters (HetGPPO) is trained as its agents would train apart: agent
+k's update uses only its own loss and what reaches it through messages. So its gradient norm is
+clipped per agent (agent k's gradient is the slice ``[k]`` of every per-agent ``AgentLinear``
+tensor; shared layers, G = 1, keep one clip over all of them), and it has one KL coefficient per
+agent, adapted from that agent's own KL. A global clip or coefficient would let one agent's large
+loss shrink every other agent's step. A shared model keeps one clip and one coefficient.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 
 from hetmarl.config import PPOConfig
 from hetmarl.errors import NonFiniteError
+from hetmarl.models.layers import AgentLinear
 from hetmarl.ppo import distributions as D
 from hetmarl.ppo.gae import gae
 from hetmarl.ppo.rollout import Rollout
@@ -56,16 +65,26 @@ def make_batch(rollout: Rollout, cfg: PPOConfig) -> Batch:
     )
 
 
-def ppo_loss(model: torch.nn.Module, mb: Batch, cfg: PPOConfig, kl_coeff: float) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+def ppo_loss(
+    model: torch.nn.Module, mb: Batch, cfg: PPOConfig, kl_coeff: float | torch.Tensor
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """The minibatch loss and its parts. ``kl_coeff``: one number for the team, or ``[A]``, one
+    per agent, when the KL term is ``sum_k coeff_k KL_k / A`` (agent k's KL weighs on its own).
+
+    ``stats["kl_agents"]`` is ``[A]``, each agent's mean KL (for per-agent coefficients)."""
     mean, log_std, value = model(mb.obs)
     log_prob = D.log_prob(mb.actions, mean, log_std)
     ratio = torch.exp(log_prob - mb.log_probs)
     surrogate = torch.min(ratio * mb.advantages, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * mb.advantages)
     policy_loss = -surrogate.mean()
-    kl = D.kl_divergence(mb.means, mb.log_stds, mean, log_std).mean()
+    kl_each = D.kl_divergence(mb.means, mb.log_stds, mean, log_std)  # [mb, A]
+    kl = kl_each.mean()
+    kl_agents = kl_each.flatten(0, -2).mean(0)
+    # A team coefficient multiplies the mean KL exactly as it always did (same numbers).
+    kl_term = (kl_coeff * kl_agents).mean() if isinstance(kl_coeff, torch.Tensor) else kl_coeff * kl
     value_loss = (value - mb.returns).pow(2).mean()
     entropy = D.entropy(log_std).mean()
-    loss = policy_loss + kl_coeff * kl + cfg.vf_coeff * value_loss - cfg.entropy_coeff * entropy
+    loss = policy_loss + kl_term + cfg.vf_coeff * value_loss - cfg.entropy_coeff * entropy
     if cfg.mean_penalty > 0:
         # atanh undoes the model's squashing, so the penalty's gradient does not vanish where the
         # mean sits at its bound (clamped just short of +-1, where atanh is infinite).
@@ -74,7 +93,50 @@ def ppo_loss(model: torch.nn.Module, mb: Batch, cfg: PPOConfig, kl_coeff: float)
     with torch.no_grad():
         clip_frac = ((ratio - 1).abs() > cfg.clip).float().mean()
     stats = {"policy_loss": policy_loss, "value_loss": value_loss, "kl": kl, "entropy": entropy, "clip_frac": clip_frac}
+    stats["kl_agents"] = kl_agents
     return loss, stats
+
+
+def split_parameters(model: torch.nn.Module) -> tuple[list[torch.nn.Parameter], list[torch.nn.Parameter]]:
+    """(per-agent, shared) parameters: those of the ``AgentLinear`` layers with one group per
+    agent (leading dim n_agents, agent k's slice ``[k]``), and all the others."""
+    per_agent = [p for m in model.modules() if isinstance(m, AgentLinear) and not m.shared for p in (m.weight, m.bias)]
+    ids = {id(p) for p in per_agent}
+    return per_agent, [p for p in model.parameters() if id(p) not in ids]
+
+
+def clip_gradients(per_agent: list[torch.nn.Parameter], shared: list[torch.nn.Parameter], max_norm: float | None) -> torch.Tensor:
+    """Clip the shared parameters' gradient norm, and each agent's separately, to ``max_norm``;
+    returns the norm of the whole gradient before clipping (``train/grad_norm``)."""
+    limit = max_norm if max_norm is not None else math.inf
+    shared_norm = torch.nn.utils.clip_grad_norm_(shared, limit)  # a shared model: the one global clip
+    grads = [p.grad for p in per_agent if p.grad is not None]
+    if not grads:
+        return shared_norm
+    agent_sq = torch.stack([g.flatten(1).pow(2).sum(1) for g in grads]).sum(0)  # [A]: |grad of agent k|^2
+    if math.isfinite(limit):
+        # clip_grad_norm_'s factor, one per agent, so agent k's step never sees another's gradient.
+        factor = (limit / (agent_sq.sqrt() + 1e-6)).clamp(max=1.0)
+        for g in grads:
+            g.mul_(factor.view(-1, *[1] * (g.dim() - 1)))
+    return (agent_sq.sum() + shared_norm.pow(2)).sqrt()
+
+
+def kl_coefficients(value: float | torch.Tensor, n: int) -> torch.Tensor:
+    """``[n]`` float64 KL coefficients (n = 1 for a shared model, n_agents otherwise) from a number
+    or a checkpoint's tensor; one value (a config, or a checkpoint from before per-agent
+    coefficients) is given to every agent. float64 keeps the x1.5 / x0.5 steps exact."""
+    coeff = torch.as_tensor(value, dtype=torch.float64).detach().cpu().reshape(-1)
+    if coeff.numel() == 1:
+        return coeff.expand(n).clone()
+    if coeff.numel() != n:
+        raise ValueError(f"{coeff.numel()} KL coefficients for a model that needs {n}")
+    return coeff.clone()
+
+
+def adapt_kl_coeff(coeff: torch.Tensor, kl: torch.Tensor, target: float) -> torch.Tensor:
+    """Each coefficient x1.5 where its KL is above twice the target, x0.5 below half of it."""
+    return torch.where(kl > 2.0 * target, coeff * 1.5, torch.where(kl < 0.5 * target, coeff * 0.5, coeff))
 
 
 def update(
@@ -82,39 +144,51 @@ def update(
     optimizer: torch.optim.Optimizer,
     batch: Batch,
     cfg: PPOConfig,
-    kl_coeff: float,
+    kl_coeff: float | torch.Tensor,
     generator: torch.Generator | None,
-) -> tuple[float, dict[str, float]]:
-    """Run ``cfg.epochs`` passes of minibatch SGD; returns (new kl_coeff, mean stats)."""
+    on_step: Callable[[torch.Tensor], None] | None = None,
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """Run ``cfg.epochs`` passes of minibatch SGD; returns (new kl_coeff, mean stats).
+
+    ``kl_coeff``: ``[1]`` for the team or ``[A]`` per agent (a number counts as ``[1]``); the
+    returned coefficients have the same shape. ``on_step(obs)`` is called with each minibatch's
+    observations after its gradient step (dico's running SND estimate follows the networks).
+    """
+    coeff = torch.as_tensor(kl_coeff, dtype=torch.float64).detach().cpu().reshape(-1)
+    per_agent_kl = coeff.numel() > 1
+    # The team's coefficient enters the loss as the plain number it always was (same numbers).
+    loss_coeff = coeff.to(batch.obs.device, torch.float32) if per_agent_kl else float(coeff[0])
+    per_agent, shared = split_parameters(model)
     n = len(batch)
     mb_size = min(cfg.minibatch_size, n)
     totals: dict[str, torch.Tensor] = {}
+    kl_agents = torch.zeros((), device=batch.obs.device)
     steps = 0
     for _ in range(cfg.epochs):
         perm = torch.randperm(n, generator=generator, device="cpu").to(batch.obs.device)
         for start in range(0, n - mb_size + 1, mb_size):  # full minibatches only
-            loss, stats = ppo_loss(model, batch.take(perm[start : start + mb_size]), cfg, kl_coeff)
+            mb = batch.take(perm[start : start + mb_size])
+            loss, stats = ppo_loss(model, mb, cfg, loss_coeff)
+            kl_agents = kl_agents + stats.pop("kl_agents").detach()
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            max_norm = cfg.max_grad_norm if cfg.max_grad_norm is not None else math.inf
-            stats["grad_norm"] = torch.nn.utils.clip_grad_norm_(model.parameters(), max_norm)
+            stats["grad_norm"] = clip_gradients(per_agent, shared, cfg.max_grad_norm)
             if not (torch.isfinite(loss) and torch.isfinite(stats["grad_norm"])):
                 raise NonFiniteError(
                     f"training produced a non-finite loss ({loss.item():.3g}) or gradient; try a lower ppo.lr or ppo.max_grad_norm"
                 )
             optimizer.step()
+            if on_step is not None:
+                on_step(mb.obs)
             for k, v in stats.items():
                 totals[k] = totals.get(k, 0.0) + v.detach()
             steps += 1
     means = {k: float(v) / steps for k, v in totals.items()}
-    means["kl_coeff"] = kl_coeff
-    kl = means["kl"]
-    if kl > 2.0 * cfg.kl_target:
-        kl_coeff *= 1.5
-    elif kl < 0.5 * cfg.kl_target:
-        kl_coeff *= 0.5
+    means["kl_coeff"] = float(coeff.mean())
+    # Each coefficient follows its own agent's KL; the team's one follows the mean KL, as it did.
+    kl = kl_agents.double().cpu() / steps if per_agent_kl else torch.tensor([means["kl"]], dtype=torch.float64)
     means["explained_variance"] = explained_variance(batch, model)
-    return kl_coeff, means
+    return adapt_kl_coeff(coeff, kl, cfg.kl_target), means
 
 
 @torch.no_grad()

@@ -1,0 +1,119 @@
+"""DiCo, Diversity Control (Bettini, Kortvelesy and Prorok, ICML 2024): a team whose behavioural
+diversity is set by a target instead of being whatever training makes of it.
+
+    mu_i(o) = mu_h(o) + r * Delta_i(o),    sigma_i(o) = sigma_h(o),    r = snd_target / SND_hat
+
+``mu_h`` and ``sigma_h`` come from a parameter-shared network (the gppo model: encoder, message
+passing, policy head), which also gives every agent's value. ``Delta_i`` comes from per-agent
+networks of the same architecture that output only a mean deviation (``Deviations`` below).
+Because sigma is shared and mu_h cancels in every pair, ``W2(pi_i, pi_j) = r |Delta_i - Delta_j|``:
+the team's SND is r times the SND of the Delta networks, and equals the target while ``SND_hat``
+is that SND. Targets: 0 gives r = 0 (a homogeneous team), a negative one r = 1 (unconstrained).
+
+Where the deviation is added: after the shared mean's tanh. Added inside it,
+``tanh(pre_h + r Delta_i)`` shrinks every difference by tanh' near the shared mean, so the team's
+SND would fall short of the target wherever that mean approaches its bounds, by a factor that
+changes as the policy learns. Measured on a het_mass team trained for 8 fast-preset iterations
+(tau 0.1, target 0.3): SND 0.313; the same r Delta_i added inside the tanh gives 0.199. After the
+tanh the identity above is exact in the policy's action units (those of
+``hetmarl.models.diversity.snd``). The sum is not clamped either, for the same reason (a clamp
+shrinks the distance where it binds, and stops its gradient there): the environment clamps the
+executed action, as it clamps every sampled one. The shared part cannot leave [-1, 1], but the
+deviations share a common part that SND does not see (it cancels in every pair), so the mean can
+(15 % of that team's means did).
+
+The estimate ``SND_hat`` is a buffer, so checkpoints carry it. The trainer starts it from the SND
+measured on its first reset's observations, before the first rollout acts on it; after every
+gradient step it follows ``SND_hat <- (1 - tau) SND_hat + tau SND_batch`` (``model.snd_tau``,
+0.01 as the authors), SND_batch measured on up to 512 observations of that minibatch. Once per
+iteration would lag by about 1 / tau iterations; per step it lags by about 1 / tau steps, and the
+deviations' own SND grows fast while the team learns (several-fold in 200 steps on het_mass,
+since r, held constant in the gradient, does not stop it), so the team's SND overshoots the
+target by roughly that growth over 1 / tau steps. Measured on het_mass (4 iterations of 48
+steps, 3 seeds, SND on the last training batch, target 0.3): 0.44-0.55 with tau = 0.01,
+0.31-0.33 with tau = 0.1; on the evaluation episodes (mean actions, other states) 0.31-0.35.
+Measuring draws no random numbers: runs stay deterministic and resumable.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+from torch.func import functional_call
+
+from hetmarl.config import ModelConfig
+from hetmarl.models.gnn import MessagePassing
+from hetmarl.models.layers import AgentMLP
+
+ESTIMATE_OBSERVATIONS = 512
+"""Team observations a measurement of the estimate uses at most: enough for a mean over states,
+cheap beside the gradient step it follows (one forward pass of the deviations per agent)."""
+
+
+def diversity_scale(target: float, estimate: torch.Tensor, n_agents: int) -> torch.Tensor:
+    """r: ``target / estimate``; 0 for target 0; 1 for a negative target, one agent, or no usable
+    estimate (NaN before the first measurement, or 0: identical deviations cannot be scaled apart)."""
+    if target == 0:
+        return torch.zeros_like(estimate)
+    if target < 0 or n_agents < 2:
+        return torch.ones_like(estimate)
+    usable = torch.isfinite(estimate) & (estimate > 0)
+    return torch.where(usable, target / estimate, torch.ones_like(estimate))
+
+
+class Deviations(nn.Module):
+    """The per-agent networks ``Delta_i`` (node features ``[..., A, in]`` -> ``[..., A, act]``)
+    and the running SND estimate their scale is set from."""
+
+    estimate: torch.Tensor  # a buffer, declared for the type checker
+
+    def __init__(self, cfg: ModelConfig, n_agents: int, in_features: int, act_dim: int, comm_range: float | None):
+        super().__init__()
+        self.n_agents, self.target, self.tau = n_agents, cfg.snd_target, cfg.snd_tau
+        h, act = cfg.hidden, cfg.activation
+        self.encoder = AgentMLP(n_agents, n_agents, in_features, h, h, cfg.encoder_layers, act)
+        self.gnn = MessagePassing(
+            n_agents, n_agents, h, cfg.message_layers, act, cfg.aggregation, comm_range, cfg.edge_layers, cfg.edge_hidden
+        )
+        # Unconstrained (r = 1), near zero at first like the shared mean: the team starts almost
+        # homogeneous. With a target, r sets the size anyway, and a near-zero Delta would need a
+        # huge r that magnifies every gradient step of the deviations into the actions, faster
+        # than the estimate follows (measured: the team's SND then ran further past the target).
+        gain = 1.0 if self.target > 0 else 0.01
+        self.head = AgentMLP(n_agents, n_agents, h, h, act_dim, cfg.head_layers + 1, act, activate_last=False, last_gain=gain)
+        self.register_buffer("estimate", torch.tensor(math.nan))
+
+    def forward(self, nodes: torch.Tensor, pos: torch.Tensor, vel: torch.Tensor) -> torch.Tensor:
+        return self.head(self.gnn(self.encoder(nodes), pos, vel))
+
+    def scale(self) -> torch.Tensor:
+        return diversity_scale(self.target, self.estimate, self.n_agents)
+
+    @torch.no_grad()
+    def snd(self, nodes: torch.Tensor, pos: torch.Tensor, vel: torch.Tensor) -> torch.Tensor:
+        """SND of the deviations: the mean over pairs i < j, observations and slots of
+        ``|Delta^(i) - Delta^(j)|``, where ``Delta^(i)`` is the team whose every slot runs agent i's
+        networks (the team of copies of ``hetmarl.models.diversity``, so the two measures agree)."""
+        n = self.n_agents
+        if n < 2:
+            return torch.zeros((), device=nodes.device)
+        params = dict(self.named_parameters())  # every one of them is per agent
+        copies = []
+        for i in range(n):
+            idx = torch.full((n,), i, dtype=torch.long, device=nodes.device)
+            copies.append(functional_call(self, {k: p.index_select(0, idx) for k, p in params.items()}, (nodes, pos, vel)))
+        team = torch.stack(copies)  # [copies of i, N, A, act]
+        i, j = torch.triu_indices(n, n, offset=1, device=nodes.device)
+        return torch.linalg.vector_norm(team[i] - team[j], dim=-1).mean()
+
+    @torch.no_grad()
+    def track(self, nodes: torch.Tensor, pos: torch.Tensor, vel: torch.Tensor) -> None:
+        """Soft-update the estimate from a measurement on these observations (the first one is
+        taken as it is). Without a positive target r does not depend on it: nothing to measure."""
+        if self.target <= 0 or self.n_agents < 2:
+            return
+        value = self.snd(nodes, pos, vel)
+        soft = (1 - self.tau) * self.estimate + self.tau * value
+        self.estimate.copy_(torch.where(torch.isnan(self.estimate), value, soft))

@@ -1,0 +1,108 @@
+"""System Neural Diversity (SND): how differently the agents' networks act on the same inputs.
+
+This is the arithmetic only, on a model and a batch of team observations; it sits on the models
+floor so that training can log it (``train.snd_every``) and a model family may use it.
+``hetmarl.analysis.snd`` is the public face: it re-exports these and adds the rollouts.
+
+    d(i, j) = mean over observations o and slots k of W2(pi_i(o)_k, pi_j(o)_k)
+    SND     = mean of d(i, j) over the pairs i < j
+
+``pi_i(o)`` is the **team of copies of agent i**: every slot of the team runs agent i's networks
+on the stored team observation ``o`` (the authors' definition). With message passing the copies
+of i also send and receive with i's networks, so ``pi_i(o)_k`` is what i would do in slot k if
+its team-mates thought like it. Building that team is a gather on the agent dimension of every
+per-agent ``AgentLinear`` (``weight[[i] * A]``), never a loop over agents; a shared layer (G = 1,
+including the central critic of ``mappo``) is left as it is, so a model without per-agent layers
+is its own team of copies and has SND exactly 0 (``gppo-index`` too: its agents differ only
+through the index input, not their networks).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.func import functional_call
+
+from hetmarl.models.layers import AgentLinear
+
+
+def w2_diag_gaussian(mean_a: torch.Tensor, std_a: torch.Tensor, mean_b: torch.Tensor, std_b: torch.Tensor) -> torch.Tensor:
+    """Wasserstein-2 distance between diagonal Gaussians, over the last dim (broadcasting the rest).
+
+    W2^2 = ||mu_a - mu_b||^2 + ||sigma_a - sigma_b||^2, exact for diagonal covariances: the
+    general Gaussian formula's trace term reduces to the squared difference of the std's.
+    """
+    return torch.sqrt((mean_a - mean_b).square().sum(-1) + (std_a - std_b).square().sum(-1))
+
+
+def per_agent_parameters(model: nn.Module) -> dict[str, torch.Tensor]:
+    """The parameters of the model's per-agent ``AgentLinear`` layers, by ``named_parameters`` name.
+
+    Only layers with one group per agent of the model count: a shared layer (G = 1) and the
+    ``mappo`` central critic (an AgentLinear over one pseudo-agent) have nothing to gather.
+    """
+    n_agents = getattr(model, "n_agents", None)
+    found: dict[str, torch.Tensor] = {}
+    for prefix, module in model.named_modules():
+        if isinstance(module, AgentLinear) and not module.shared and module.n_agents == n_agents:
+            for name, p in module.named_parameters(recurse=False):
+                found[f"{prefix}.{name}" if prefix else name] = p
+    return found
+
+
+def copies_policy(model: nn.Module, agent: int, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(mean, std) ``[..., A, act]`` of the team whose every slot runs agent ``agent``'s networks
+    on the team observations ``obs [..., A, obs_dim]``."""
+    n = obs.shape[-2]
+    if not 0 <= agent < n:
+        raise ValueError(f"agent {agent} is not in a team of {n}")
+    per_agent = per_agent_parameters(model)
+    if per_agent:
+        idx = torch.full((n,), agent, dtype=torch.long, device=obs.device)
+        mean, log_std, _ = functional_call(model, {name: p.index_select(0, idx) for name, p in per_agent.items()}, (obs,))
+    else:
+        mean, log_std, _ = model(obs)
+    return mean, log_std.exp()
+
+
+@torch.no_grad()
+def pairwise_distances(model: nn.Module, obs: torch.Tensor) -> torch.Tensor:
+    """``[A, A]``: d(i, j) = mean over observations and slots of W2 between copies of i and of j.
+
+    Symmetric with a zero diagonal. ``obs`` is ``[..., A, obs_dim]``; the leading dims are flattened.
+    """
+    obs = obs.reshape(-1, *obs.shape[-2:])
+    n = obs.shape[-2]
+    if per_agent_parameters(model):
+        teams = [copies_policy(model, i, obs) for i in range(n)]
+        means, stds = torch.stack([m for m, _ in teams]), torch.stack([s for _, s in teams])  # [A_copies, N, A, act]
+    else:  # every team of copies is the model itself: one forward pass serves them all
+        mean, std = copies_policy(model, 0, obs)
+        means, stds = mean.expand(n, *mean.shape), std.expand(n, *std.shape)
+    # One row at a time keeps the memory at [A, N, A] instead of [A, A, N, A].
+    # (W2 squares the differences, so d(i, j) and d(j, i) come out bit for bit the same.)
+    return torch.stack([w2_diag_gaussian(means[i], stds[i], means, stds).mean(dim=(1, 2)) for i in range(n)])
+
+
+def snd(model: nn.Module, obs: torch.Tensor) -> float:
+    """System Neural Diversity: the mean of d(i, j) over the pairs i < j (0 for a single agent)."""
+    return snd_of(pairwise_distances(model, obs))
+
+
+def snd_of(distances: torch.Tensor) -> float:
+    """The mean of a pairwise-distance matrix ``[A, A]`` over the pairs i < j (0 for a single agent)."""
+    n = distances.shape[0]
+    if n < 2:
+        return 0.0
+    i, j = torch.triu_indices(n, n, offset=1)
+    return float(distances[i, j].mean())
+
+
+def spread_sample(obs: torch.Tensor, limit: int) -> torch.Tensor:
+    """At most ``limit`` team observations ``[N, A, obs_dim]`` of ``obs [..., A, obs_dim]``, evenly
+    spaced over the flattened batch: no random draw, so measuring consumes no RNG stream."""
+    flat = obs.reshape(-1, *obs.shape[-2:])
+    if len(flat) <= limit:
+        return flat
+    idx = torch.linspace(0, len(flat) - 1, limit, device=flat.device).round().long()
+    return flat.index_select(0, idx)
