@@ -22,7 +22,7 @@ from conftest import tiny_config
 from hetmarl.cli import main
 from hetmarl.envs import TeamEnv
 from hetmarl.evaluate import load_run, policy_for
-from hetmarl.models import MODELS, ActorCritic, AgentLinear
+from hetmarl.models import ActorCritic, AgentLinear
 from hetmarl.train import train
 
 NAV3 = ["env.kwargs.n_agents=3"]
@@ -206,7 +206,6 @@ def test_overwrite_replaces_an_export(runs, tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["export"]  # no temporary sibling left
 
 
-@pytest.mark.skipif("dico" not in MODELS, reason="no dico family in this tree")
 def test_a_family_without_a_per_robot_network_is_refused(runs, tmp_path, capsys):
     run, _ = runs("ippo")
     copy = shutil.copytree(run, tmp_path / "run")

@@ -18,7 +18,6 @@ from hetmarl.evaluate import load_run
 from hetmarl.logger import read_metrics
 from hetmarl.models import build_model
 from hetmarl.models.diversity import per_agent_parameters
-from hetmarl.models.policy import MODELS
 from hetmarl.ppo import collect
 from hetmarl.train import train
 
@@ -116,8 +115,6 @@ def test_copies_run_agent_i_in_every_slot_messages_included():
 
 def test_the_copies_measure_dico_at_its_target():
     """DiCo scales its per-agent deviations to a target SND; the gather sees exactly that."""
-    if "dico" not in MODELS:
-        pytest.skip("no dico family")
     model, env = _model("dico", extra=["model.snd_target=0.5"])
     obs = _real_obs(model, env)
     model.track_diversity(obs)

@@ -16,10 +16,8 @@ from __future__ import annotations
 from functools import cached_property
 from pathlib import Path
 
-import yaml
-
 from hetmarl.checkpoint import load_checkpoint, resolve_checkpoint
-from hetmarl.config import Config
+from hetmarl.config import Config, load_yaml
 from hetmarl.errors import HetmarlError
 from hetmarl.logger import read_metrics
 from hetmarl.presets import checked_config_from_dict
@@ -71,18 +69,7 @@ def open_runs(paths) -> list[RunDir]:
 def read_config(path: str | Path) -> Config:
     """A config.yaml as a fully checked Config; a damaged file is one line naming it."""
     path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8")
-        data = yaml.safe_load(text)
-    except UnicodeDecodeError:
-        raise HetmarlError(f"{str(path)!r} is not a text file (not valid UTF-8)") from None
-    except yaml.YAMLError as err:
-        raise HetmarlError(f"{str(path)!r} is not valid YAML: {err}".splitlines()[0]) from None
-    except OSError as err:
-        raise HetmarlError(f"{str(path)!r} cannot be read: {err.strerror}") from None
-    if not isinstance(data, dict):
-        kind = "empty" if data is None else f"a {type(data).__name__}, not a mapping of config sections"
-        raise HetmarlError(f"{str(path)!r} is {kind}")
+    data = load_yaml(path, "run config")  # missing, unreadable, not YAML, empty, not a mapping
     # train writes every section, preset last: a missing one means a cut file, which would
     # otherwise load with defaults in place of the run's own values.
     missing = [key for key in CONFIG_SECTIONS if key not in data]
