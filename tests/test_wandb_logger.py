@@ -3,6 +3,7 @@
 import json
 import struct
 import sys
+import time
 
 import pytest
 
@@ -27,24 +28,41 @@ def offline_wandb(tmp_path, monkeypatch):
     return run
 
 
-def history(path) -> dict[int, dict]:
-    """step -> logged values, decoded from an offline run's .wandb file with wandb's own protobufs."""
+def records(path) -> list:
+    """Every record of an offline run's .wandb file, decoded with wandb's own protobufs."""
     from wandb.proto import wandb_internal_pb2 as pb
 
-    data, pos, parts, rows = path.read_bytes(), 7, b"", {}
+    data, pos, parts, out = path.read_bytes(), 7, b"", []
     assert data[:4] == b":W&B"
     while pos + 7 <= len(data):
         if RECORD_BLOCK - pos % RECORD_BLOCK < 7:  # a block's tail too short for a chunk header is padding
             pos += RECORD_BLOCK - pos % RECORD_BLOCK
             continue
         length, kind = struct.unpack_from("<HB", data, pos + 4)
+        if pos + 7 + length > len(data):  # a chunk still being written
+            break
         parts, pos = parts + data[pos + 7 : pos + 7 + length], pos + 7 + length
         if kind in (1, 4):  # a FULL record, or the LAST chunk of one
-            record = pb.Record.FromString(parts)
+            out.append(pb.Record.FromString(parts))
             parts = b""
-            if record.HasField("history"):
-                items = {i.key or "/".join(i.nested_key): json.loads(i.value_json) for i in record.history.item}
-                rows[items["_step"]] = items
+    return out
+
+
+def finished_history(path, timeout: float = 60.0) -> dict[int, dict]:
+    """step -> logged values, once the file holds the run's exit record. wandb's service process
+    writes the file and may still be flushing it when ``finish()`` returns on a busy machine."""
+    deadline = time.monotonic() + timeout
+    found = records(path)
+    while not any(r.HasField("exit") for r in found) and time.monotonic() < deadline:
+        time.sleep(0.2)
+        found = records(path)
+    kinds = [r.WhichOneof("record_type") for r in found]
+    assert "exit" in kinds, f"{path.name} has no exit record after {timeout:.0f} s; records: {kinds}"
+    rows = {}
+    for record in found:
+        if record.HasField("history"):
+            items = {i.key or "/".join(i.nested_key): json.loads(i.value_json) for i in record.history.item}
+            rows[items["_step"]] = items
     return rows
 
 
@@ -56,7 +74,7 @@ def test_offline_run_logs_every_row_in_the_run_directory(offline_wandb):
     assert logger.wandb.run.id == run_id and logger.wandb.run.name == "run" and logger.wandb.run.config["train"] == {"seed": 7}
     logger.close()
     (run_dir,) = (offline_wandb / "wandb").glob(f"offline-run-*-{run_id}")
-    rows = history(run_dir / f"run-{run_id}.wandb")
+    rows = finished_history(run_dir / f"run-{run_id}.wandb")
     assert sorted(rows) == [1, 2, 3]
     assert rows[3]["rollout/reward_mean"] == 1.5 and "rollout/success" not in rows[3]  # NaN placeholders stay out
 
