@@ -10,9 +10,13 @@ Prints, at the paper preset's number of environments (60 000 steps / 500 = 120 e
 Medians over repeats; raw and collection are measured alternately in one process so that the
 ratio is side by side. Threads: 1 (the trainer's default).
 
-``--compare`` adds a variant of every model with those config keys (e.g. ``model.edge_layers=0``,
-the raw edge features without the edge encoder); its iterations alternate with the default's,
-and the ratio variant / default is printed per model.
+``--compare KEY=VALUE ...`` adds a variant of every model with those config keys (e.g.
+``model.edge_layers=0``, the raw edge features without the edge encoder); repeat it for more
+variants (``--compare train.precision=bf16 --compare train.compile=true``). Every variant's
+iterations alternate with the default's, each trainer first runs ``--warmup`` untimed iterations
+(torch.compile compiles in its first; that time is printed), and the ratio variant / default is
+printed per model. ``--profile`` adds a breakdown of one minibatch step of the update (forward,
+loss, backward, clip, Adam) per variant.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import torch
 from hetmarl.envs import TeamEnv
 from hetmarl.models import build_model
 from hetmarl.ppo import collect
+from hetmarl.ppo.update import clip_gradients, split_parameters
 from hetmarl.presets import resolve_config
 from hetmarl.train import Trainer, num_envs_for
 
@@ -58,7 +63,9 @@ def main() -> None:
     ap.add_argument("--hidden", type=int, default=None, help="model width (default: the config default)")
     ap.add_argument("--update-threads", type=int, default=None, help="threads of the update (default: every usable core)")
     ap.add_argument("--set", nargs="*", default=[], help="config overrides of every measurement")
-    ap.add_argument("--compare", nargs="*", default=[], help="config overrides of a variant timed side by side")
+    ap.add_argument("--compare", nargs="+", action="append", default=[], help="overrides of a variant timed side by side (repeatable)")
+    ap.add_argument("--warmup", type=int, default=1, help="untimed iterations per trainer first (compilation happens in them)")
+    ap.add_argument("--profile", action="store_true", help="print a breakdown of one minibatch step of the update per variant")
     args = ap.parse_args()
     torch.set_num_threads(1)
     print(f"machine: {platform.processor() or platform.machine()}, {torch.get_num_threads()} torch thread(s), torch {torch.__version__}")
@@ -84,27 +91,67 @@ def main() -> None:
         f"paper-preset iteration (batch {cfg.ppo.batch_size}, minibatch {cfg.ppo.minibatch_size}, "
         f"{cfg.ppo.epochs} epochs, hidden {cfg.model.hidden}), median of {args.iterations}:"
     )
-    variants = {"default": []} | ({"variant": list(args.compare)} if args.compare else {})
+    variants = {"default": []} | {" ".join(o): list(o) for o in args.compare}
     per_model: dict[tuple[str, str], float] = {}
     for name in args.models:
         trainers = {
             v: Trainer(resolve_config("give_way", "paper", overrides=[f"model.name={name}", *extra, *o])) for v, o in variants.items()
         }
         print(f"  ({name}: update on {trainers['default'].update_threads} thread(s))")
+        for v, trainer in trainers.items():
+            t = time.perf_counter()
+            for _ in range(args.warmup):
+                trainer.run_iteration()
+            if args.warmup:
+                print(f"  {name} {v}: {args.warmup} warm-up iteration(s) {time.perf_counter() - t:.1f} s")
         times: dict[str, list] = {v: [] for v in variants}
         for _ in range(args.iterations):
-            for v, trainer in trainers.items():  # alternate, so both see the same machine load
+            for v, trainer in trainers.items():  # alternate, so all see the same machine load
                 m = trainer.run_iteration()
                 times[v].append((m["time/collect_s"] + m["time/update_s"], m["time/collect_s"], m["time/update_s"]))
         for v in variants:
             total, col, upd = (statistics.median(x) for x in zip(*times[v]))
             per_model[name, v] = total
-            label = name if v == "default" else f"{name} + {' '.join(args.compare)}"
+            label = name if v == "default" else f"{name} + {v}"
             print(f"  {label:8s} {total:6.1f} s  (collection {col:5.1f} s, update {upd:5.1f} s)")
-        if args.compare:
-            print(f"  {name}: variant / default = {per_model[name, 'variant'] / per_model[name, 'default']:.2f}")
+        for v in variants:
+            if v != "default":
+                print(f"  {name}: {v} / default = {per_model[name, v] / per_model[name, 'default']:.2f}")
+        if args.profile:
+            for v, trainer in trainers.items():
+                print(f"  {name} {v}: one minibatch step, median of 10: {profile_step(trainer)}")
     if ("gppo", "default") in per_model and ("hetgppo", "default") in per_model:
         print(f"  hetgppo / gppo = {per_model['hetgppo', 'default'] / per_model['gppo', 'default']:.2f}")
+
+
+def profile_step(trainer: Trainer, steps: int = 10) -> str:
+    """Where one minibatch step of the update goes: forward + loss, backward, clip, Adam (ms)."""
+    from hetmarl.ppo import make_batch
+    from hetmarl.threads import torch_threads
+
+    cfg = trainer.cfg
+    steps_needed = cfg.ppo.minibatch_size // trainer.env.num_envs + 1  # one minibatch's worth
+    rollout, _ = collect(trainer.env, trainer.model, steps_needed, torch.Generator().manual_seed(0))
+    batch = make_batch(rollout, cfg.ppo)
+    mb = batch.take(torch.arange(min(cfg.ppo.minibatch_size, len(batch))))
+    per_agent, shared = split_parameters(trainer.model)
+    coeff = trainer.kl_coeff.float() if len(trainer.kl_coeff) > 1 else float(trainer.kl_coeff[0])
+    phases: list[list[float]] = []
+    trainer.model.train()
+    with torch_threads(trainer.update_threads):
+        for _ in range(steps + 2):
+            t0 = time.perf_counter()
+            loss, _ = trainer.loss_fn(trainer.model, mb, cfg.ppo, coeff)
+            t1 = time.perf_counter()
+            trainer.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            t2 = time.perf_counter()
+            clip_gradients(per_agent, shared, cfg.ppo.max_grad_norm)
+            t3 = time.perf_counter()
+            trainer.optimizer.step()
+            phases.append([t1 - t0, t2 - t1, t3 - t2, time.perf_counter() - t3])
+    med = [1000 * statistics.median(p) for p in zip(*phases[2:])]
+    return f"forward+loss {med[0]:.1f} ms, backward {med[1]:.1f} ms, clip {med[2]:.1f} ms, Adam {med[3]:.1f} ms, total {sum(med):.1f} ms"
 
 
 if __name__ == "__main__":

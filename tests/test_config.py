@@ -42,6 +42,8 @@ def test_yaml_file_layer(tmp_path):
         ("env.obs_noise=-0.1", ["env.obs_noise", ">= 0"]),
         ("env.kwargs.obs_noise=0.1", ["env.obs_noise"]),
         ("train.device=tpu", ["tpu", "cuda"]),
+        ("train.precision=fp16", ["train.precision", "bf16"]),
+        ("train.compile=maybe", ["train.compile", "true or false"]),
         ("ppo.lr=fast", ["ppo.lr", "number"]),
         ("env.pos_slice=[3, 1]", ["env.pos_slice"]),
         ("train.curriculum=give_way_collision", ["give_way"]),

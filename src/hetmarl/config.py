@@ -25,6 +25,8 @@ import yaml
 from hetmarl.errors import HetmarlError
 
 DEVICES = ("auto", "cpu", "cuda")
+PRECISIONS = ("fp32", "bf16", "auto")
+"""``train.precision``: of the update's forward pass; auto is bf16 where the hardware has it."""
 
 
 @dataclass
@@ -142,6 +144,13 @@ class TrainConfig:
     and recorded in its config.yaml (the thread count changes floating-point summation order, so
     a resumed run must keep it). Sweeps use 1 per run. Two trainings each using every core
     oversubscribe the machine and run many times slower: give each 1 then."""
+    precision: str = "fp32"
+    """Precision of the update's forward pass: fp32, bf16 (autocast; the loss, gradients and Adam's
+    state stay float32) or auto (bf16 where the hardware computes it natively: a CPU with AVX-512
+    BF16 / AMX, or CUDA). Measured in README, Performance (``benchmarks/bench_speed.py``)."""
+    compile: bool = False
+    """torch.compile the minibatch loss (forward and backward) of the update. Compiling costs tens
+    of seconds when a run starts or resumes and pays off over long runs (README, Performance)."""
     checkpoint_every: int = 10
     """Write a checkpoint every N iterations (and always at the end)."""
     keep_checkpoints: int = 3
@@ -178,6 +187,9 @@ class Config:
         """Check every value that needs no registry; raise HetmarlError naming the first bad one."""
         e, m, p, t = self.env, self.model, self.ppo, self.train
         check_choice("train.device", t.device, DEVICES)
+        check_choice("train.precision", t.precision, PRECISIONS)
+        if not isinstance(t.compile, bool):
+            raise HetmarlError(f"train.compile must be true or false, got {t.compile!r}")
         if not isinstance(e.kwargs, dict):
             raise HetmarlError(f"env.kwargs must be a mapping, got {e.kwargs!r}")
         if "obs_noise" in e.kwargs:

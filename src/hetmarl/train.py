@@ -36,7 +36,7 @@ from hetmarl.logger import MetricsLogger
 from hetmarl.models import build_model
 from hetmarl.models.diversity import snd, spread_sample
 from hetmarl.ppo import NonFiniteError, collect, make_batch, update
-from hetmarl.ppo.update import kl_coefficients
+from hetmarl.ppo.update import kl_coefficients, make_loss_fn
 from hetmarl.presets import check_config
 from hetmarl.rundir import read_config
 from hetmarl.threads import torch_threads
@@ -101,6 +101,7 @@ class Trainer:
         torch.manual_seed(cfg.train.seed)
         self.model = build_model(cfg.model, self.env).to(self.device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.ppo.lr)
+        self.loss_fn = make_loss_fn(cfg.train.precision, cfg.train.compile, self.device)
         self.callbacks = build_curriculum(cfg.train.curriculum) + list(callbacks or [])
         self.sampler = torch.Generator(device=self.device)
         self.shuffler = torch.Generator()
@@ -163,7 +164,7 @@ class Trainer:
         with torch_threads(self.update_threads):
             batch = make_batch(rollout, cfg.ppo)
             track = self.model.track_diversity  # dico's SND estimate follows every gradient step
-            self.kl_coeff, stats = update(self.model, self.optimizer, batch, cfg.ppo, self.kl_coeff, self.shuffler, track)
+            self.kl_coeff, stats = update(self.model, self.optimizer, batch, cfg.ppo, self.kl_coeff, self.shuffler, track, self.loss_fn)
         t2 = time.perf_counter()
 
         self.iteration += 1

@@ -14,6 +14,7 @@ loss shrink every other agent's step. A shared model keeps one clip and one coef
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -66,13 +67,17 @@ def make_batch(rollout: Rollout, cfg: PPOConfig) -> Batch:
 
 
 def ppo_loss(
-    model: torch.nn.Module, mb: Batch, cfg: PPOConfig, kl_coeff: float | torch.Tensor
+    model: torch.nn.Module, mb: Batch, cfg: PPOConfig, kl_coeff: float | torch.Tensor, autocast: torch.dtype | None = None
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """The minibatch loss and its parts. ``kl_coeff``: one number for the team, or ``[A]``, one
     per agent, when the KL term is ``sum_k coeff_k KL_k / A`` (agent k's KL weighs on its own).
+    ``autocast``: run the model's forward pass in that lower precision (bf16); the loss is
+    computed from its outputs in float32, and parameters, gradients and Adam's state stay float32.
 
     ``stats["kl_agents"]`` is ``[A]``, each agent's mean KL (for per-agent coefficients)."""
-    mean, log_std, value = model(mb.obs)
+    with torch.autocast(mb.obs.device.type, dtype=autocast or torch.bfloat16, enabled=autocast is not None):
+        mean, log_std, value = model(mb.obs)
+    mean, log_std, value = mean.float(), log_std.float(), value.float()  # no-ops in float32
     log_prob = D.log_prob(mb.actions, mean, log_std)
     ratio = torch.exp(log_prob - mb.log_probs)
     surrogate = torch.min(ratio * mb.advantages, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * mb.advantages)
@@ -95,6 +100,37 @@ def ppo_loss(
     stats = {"policy_loss": policy_loss, "value_loss": value_loss, "kl": kl, "entropy": entropy, "clip_frac": clip_frac}
     stats["kl_agents"] = kl_agents
     return loss, stats
+
+
+LossFn = Callable[[torch.nn.Module, Batch, PPOConfig, "float | torch.Tensor"], tuple[torch.Tensor, dict[str, torch.Tensor]]]
+
+
+def bf16_supported(device: torch.device) -> bool:
+    """Whether ``device`` computes bf16 natively (CUDA's bf16, or a CPU with AVX-512 BF16 or AMX).
+    Elsewhere autocast emulates it, which is slower than float32."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    cpu = torch.cpu
+    checks = (getattr(cpu, "_is_avx512_bf16_supported", None), getattr(cpu, "_is_amx_tile_supported", None))
+    return any(check is not None and check() for check in checks)
+
+
+def make_loss_fn(precision: str, compile: bool, device: torch.device) -> LossFn:
+    """The minibatch loss as ``train.precision`` and ``train.compile`` ask for it (README,
+    Performance, has the measured effect of each)."""
+    bf16 = precision == "bf16" or (precision == "auto" and bf16_supported(device))
+    loss: LossFn = functools.partial(ppo_loss, autocast=torch.bfloat16) if bf16 else ppo_loss
+    if not compile:
+        return loss
+    compiled = torch.compile(loss, dynamic=False)  # every minibatch of a run has the same size
+
+    def compiled_loss(model, mb, cfg, kl_coeff):
+        # A Python float would be a constant of the compiled graph, recompiled whenever the adaptive
+        # KL coefficient changes; as a tensor it is an input.
+        coeff = kl_coeff if isinstance(kl_coeff, torch.Tensor) else torch.tensor(kl_coeff, dtype=torch.float32, device=mb.obs.device)
+        return compiled(model, mb, cfg, coeff)
+
+    return compiled_loss
 
 
 def split_parameters(model: torch.nn.Module) -> tuple[list[torch.nn.Parameter], list[torch.nn.Parameter]]:
@@ -147,12 +183,14 @@ def update(
     kl_coeff: float | torch.Tensor,
     generator: torch.Generator | None,
     on_step: Callable[[torch.Tensor], None] | None = None,
+    loss_fn: LossFn = ppo_loss,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """Run ``cfg.epochs`` passes of minibatch SGD; returns (new kl_coeff, mean stats).
 
     ``kl_coeff``: ``[1]`` for the team or ``[A]`` per agent (a number counts as ``[1]``); the
     returned coefficients have the same shape. ``on_step(obs)`` is called with each minibatch's
     observations after its gradient step (dico's running SND estimate follows the networks).
+    ``loss_fn``: ``ppo_loss``, or the bf16 / compiled form of it from ``make_loss_fn``.
     """
     coeff = torch.as_tensor(kl_coeff, dtype=torch.float64).detach().cpu().reshape(-1)
     per_agent_kl = coeff.numel() > 1
@@ -168,7 +206,7 @@ def update(
         perm = torch.randperm(n, generator=generator, device="cpu").to(batch.obs.device)
         for start in range(0, n - mb_size + 1, mb_size):  # full minibatches only
             mb = batch.take(perm[start : start + mb_size])
-            loss, stats = ppo_loss(model, mb, cfg, loss_coeff)
+            loss, stats = loss_fn(model, mb, cfg, loss_coeff)
             kl_agents = kl_agents + stats.pop("kl_agents").detach()
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
