@@ -83,6 +83,12 @@ class ModelConfig:
     """Activation function: tanh, relu, elu or silu."""
     aggregation: str = "sum"
     """How messages from the neighbourhood are combined: sum or mean."""
+    neighbours: str = "auto"
+    """dense (every agent a candidate sender, masked by range: cost ~ n_agents²), sparse (each
+    receiver's ``max_neighbours`` nearest in range: cost ~ n_agents x K; exact while no agent has
+    more in range) or auto (sparse from 32 agents where ``env.comm_range`` is set; README, Performance)."""
+    max_neighbours: int = 8
+    """The sparse form's K: at most this many messages per receiver, from its nearest in range."""
     init_std: float = 1.0
     """Initial action std, in units of each agent's action range (1.0 explores all of it)."""
     snd_target: float = -1.0
@@ -102,6 +108,11 @@ class ModelConfig:
 class PPOConfig:
     batch_size: int = 60_000
     """Environment steps collected per iteration (rounded up to whole episodes)."""
+    rollout_steps: int | None = None
+    """Steps per environment per iteration. None: one whole episode (``env.max_steps``). Fewer
+    (a divisor of the episode length) collect the same batch with more environments and shorter
+    rollouts, episodes going on across iterations; checkpoints for resuming are then written
+    only where a segment of whole episodes ends (docs: README, Training)."""
     minibatch_size: int = 4_096
     """Environment steps per gradient step (each holds every agent's sample)."""
     epochs: int = 40
@@ -207,7 +218,7 @@ class Config:
                 isinstance(value, (list, tuple)) and len(value) == 2 and all(isinstance(v, int) for v in value) and 0 <= value[0] < value[1]
             ):
                 raise HetmarlError(f"env.{key} must be [start, stop) with 0 <= start < stop, got {value!r}")
-        for key in ("hidden", "encoder_layers", "message_layers", "edge_hidden"):
+        for key in ("hidden", "encoder_layers", "message_layers", "edge_hidden", "max_neighbours"):
             _positive_int(f"model.{key}", getattr(m, key))
         _non_negative_int("model.head_layers", m.head_layers)
         _non_negative_int("model.edge_layers", m.edge_layers)
@@ -217,6 +228,13 @@ class Config:
         _in_open_unit("model.snd_tau", m.snd_tau, upper=1.0)
         _positive_int("ppo.batch_size", p.batch_size)
         _positive_int("ppo.minibatch_size", p.minibatch_size)
+        _positive_int("ppo.rollout_steps", p.rollout_steps, allow_none=True)
+        if p.rollout_steps is not None and e.max_steps is not None and e.max_steps % p.rollout_steps:
+            divisors = [d for d in range(1, e.max_steps) if e.max_steps % d == 0][-4:]
+            raise HetmarlError(
+                f"ppo.rollout_steps={p.rollout_steps} does not divide the episode length env.max_steps={e.max_steps}; "
+                f"use a divisor such as {', '.join(map(str, divisors))}, or leave it unset for whole episodes"
+            )
         _positive_int("ppo.epochs", p.epochs)
         _in_open_unit("ppo.clip", p.clip, upper=math.inf)
         _in_unit("ppo.gamma", p.gamma)

@@ -4,7 +4,8 @@ The loop reads in the order it runs. Each iteration:
 
   1. seed the simulator and the sampler from (seed, iteration), so a resumed run replays exactly
   2. let callbacks (curricula) adjust the scenario
-  3. collect one batch of whole episodes with the current policy (and, every ``snd_every``
+  3. collect one batch of whole episodes with the current policy, or with ``ppo.rollout_steps``
+     the next part of episodes that go on across iterations (and, every ``snd_every``
      iterations, measure its SND on them)
   4. per-agent GAE, then ``epochs`` passes of minibatch PPO; adapt the KL coefficient
   5. log metrics (CSV + TensorBoard), snapshot the state, write checkpoints when due
@@ -35,7 +36,7 @@ from hetmarl.errors import HetmarlError
 from hetmarl.logger import MetricsLogger
 from hetmarl.models import build_model
 from hetmarl.models.diversity import snd, spread_sample
-from hetmarl.ppo import NonFiniteError, collect, make_batch, update
+from hetmarl.ppo import Carry, NonFiniteError, collect_segment, make_batch, update
 from hetmarl.ppo.update import kl_coefficients, make_loss_fn
 from hetmarl.presets import check_config
 from hetmarl.rundir import read_config
@@ -82,9 +83,14 @@ def iteration_seed(seed: int, iteration: int) -> int:
     return (seed * 1_000_003 + iteration) % (2**31 - 1)
 
 
+def rollout_steps(cfg: Config) -> int:
+    """Steps per environment per iteration: ``ppo.rollout_steps``, or one whole episode."""
+    return cfg.ppo.rollout_steps or cfg.env.episode_steps
+
+
 def num_envs_for(cfg: Config) -> int:
-    """Whole episodes per batch: ceil(batch_size / episode length)."""
-    return max(1, math.ceil(cfg.ppo.batch_size / cfg.env.episode_steps))
+    """Environments that fill a batch: ceil(batch_size / steps per iteration)."""
+    return max(1, math.ceil(cfg.ppo.batch_size / rollout_steps(cfg)))
 
 
 def default_run_dir(cfg: Config) -> Path:
@@ -113,6 +119,15 @@ class Trainer:
         if self.model.deviations is not None:  # dico: a measured SND estimate before the first rollout acts on it
             self.model.track_diversity(self.env.reset())
         self.best_reward = -math.inf
+        # Episodes go on across the iterations of a segment; each segment starts from a seeded
+        # reset, so a checkpoint taken where one ends resumes exactly (rollout.py).
+        self.segment = cfg.env.episode_steps // rollout_steps(cfg)
+        self.carry: Carry | None = None
+
+    @property
+    def at_segment_end(self) -> bool:
+        """Whether the episodes of the iterations so far are complete: a checkpoint here resumes exactly."""
+        return self.iteration % self.segment == 0
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:
@@ -154,8 +169,14 @@ class Trainer:
 
         t0 = time.perf_counter()
         self.model.eval()
+        if self.at_segment_end:  # also the first iteration after a resume: episodes start afresh
+            self.carry = None
+        continues = (self.iteration + 1) % self.segment != 0
         with torch_threads(cfg.train.threads):
-            rollout, episodes = collect(self.env, self.model, cfg.env.episode_steps, self.sampler)
+            steps, limit = rollout_steps(cfg), cfg.env.episode_steps
+            rollout, episodes, self.carry = collect_segment(
+                self.env, self.model, steps, self.sampler, carry=self.carry, time_limit=limit, continues=continues
+            )
         t1 = time.perf_counter()
         hetero = self.measure_diversity(rollout.obs) if cfg.train.snd_every else {}
         t_update = time.perf_counter()
@@ -171,8 +192,9 @@ class Trainer:
         self.frames += rollout.frames
         self.elapsed += t2 - t0
         returns = episodes.returns.mean(-1)  # per-agent return, averaged over agents
+        # With rollout_steps an iteration may see no episode end: its episode metrics are NaN.
         metrics = {
-            "rollout/reward_mean": float(returns.mean()),
+            "rollout/reward_mean": float(returns.mean()) if len(returns) else math.nan,
             "rollout/reward_std": float(returns.std()) if len(returns) > 1 else 0.0,
             "rollout/success": float(episodes.success.float().mean()) if episodes.success is not None else math.nan,
             "rollout/episodes": float(len(returns)),
@@ -297,9 +319,12 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
     resume_iteration = trainer.iteration if resumed else None
     logger = MetricsLogger(run_dir, resume_iteration, tensorboard=tensorboard, wandb=cfg.train.wandb, config=cfg.to_dict())
     bar = _progress_bar(cfg, trainer.iteration) if progress else None
-    snapshot = copy.deepcopy(trainer.state_dict())  # last completed iteration, saved on Ctrl-C or NaN
+    # The state to fall back on after Ctrl-C or a NaN: the last completed iteration, or with
+    # ppo.rollout_steps the last one that ends a segment (resuming mid-segment would not be exact).
+    snapshot = copy.deepcopy(trainer.state_dict())
     metrics: dict[str, float] = {}
     last_save = time.monotonic()
+    save_pending = False  # a checkpoint fell due inside a segment: written where the segment ends
     previous_sigint = signal.getsignal(signal.SIGINT)
     if previous_sigint is None or previous_sigint is signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)  # e.g. started in the background
@@ -310,13 +335,16 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
             if is_best:
                 trainer.best_reward = metrics["rollout/reward_mean"]
             logger.log(trainer.iteration, metrics)
-            snapshot = copy.deepcopy(trainer.state_dict())
+            state = copy.deepcopy(trainer.state_dict())
             # Saving reads the snapshot only, so when it happens cannot change what is learned.
-            if _checkpoint_due(cfg.train, trainer.iteration, time.monotonic() - last_save):
-                ckpts.save(snapshot, is_best=is_best)
-                last_save = time.monotonic()
+            save_pending = save_pending or _checkpoint_due(cfg.train, trainer.iteration, time.monotonic() - last_save)
+            if trainer.at_segment_end or trainer.iteration == cfg.train.iterations:
+                snapshot = state
+            if save_pending and (trainer.at_segment_end or trainer.iteration == cfg.train.iterations):
+                ckpts.save(state, is_best=is_best)
+                last_save, save_pending = time.monotonic(), False
             elif is_best:
-                ckpts.save_best(snapshot)
+                ckpts.save_best(state)  # for evaluation only, so any iteration will do
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix_str(_postfix(metrics), refresh=False)

@@ -1,9 +1,15 @@
-"""Collect one batch of whole episodes from a TeamEnv with the current policy.
+"""Collect one batch from a TeamEnv with the current policy.
 
-Every iteration starts from a freshly seeded reset and runs ``env_cfg.max_steps`` steps in all
-environments, so a batch holds exactly one episode per environment (plus restarts after a
-termination). Starting each iteration from a seed makes a resumed run replay the uninterrupted
-one exactly, without having to save the simulator's state.
+By default every iteration starts from a freshly seeded reset and runs ``env_cfg.max_steps``
+steps in all environments, so a batch holds exactly one episode per environment (plus restarts
+after a termination). Starting each iteration from a seed makes a resumed run replay the
+uninterrupted one exactly, without having to save the simulator's state.
+
+With ``ppo.rollout_steps`` (``collect_segment``) an episode spans several shorter rollouts: a
+rollout hands its episodes in progress to the next one (``Carry``), and each cut bootstraps from
+the value of the observation where the next rollout goes on. The trainer still starts from a
+seeded reset, once per *segment* of ``max_steps / rollout_steps`` rollouts, and checkpoints for
+resuming only there, so resume stays exact.
 """
 
 from __future__ import annotations
@@ -50,20 +56,57 @@ class EpisodeStats:
     """``{name: [episodes]}`` sums of the scenario's episode metrics (e.g. positional reward)."""
 
 
-@torch.no_grad()
+@dataclass
+class Carry:
+    """The episodes in progress at the end of a rollout that the next rollout continues."""
+
+    obs: torch.Tensor
+    """``[E, A, obs_dim]`` where each env goes on (a fresh episode's first one after a termination)."""
+    ep_return: torch.Tensor
+    ep_success: torch.Tensor
+    ep_length: torch.Tensor
+    ep_extras: dict[str, torch.Tensor]
+
+
 def collect(
     env: TeamEnv, model: torch.nn.Module, steps: int, generator: torch.Generator | None, deterministic: bool = False
 ) -> tuple[Rollout, EpisodeStats]:
-    """Run ``steps`` steps in every env; returns (Rollout, EpisodeStats)."""
+    """Run ``steps`` steps in every env from a reset; returns (Rollout, EpisodeStats)."""
+    rollout, stats, _ = collect_segment(env, model, steps, generator, deterministic)
+    return rollout, stats
+
+
+@torch.no_grad()
+def collect_segment(
+    env: TeamEnv,
+    model: torch.nn.Module,
+    steps: int,
+    generator: torch.Generator | None,
+    deterministic: bool = False,
+    carry: Carry | None = None,
+    time_limit: int | None = None,
+    continues: bool = False,
+) -> tuple[Rollout, EpisodeStats, Carry | None]:
+    """``steps`` steps in every env, from ``carry`` (None: a reset). Episodes end at a termination
+    or after ``time_limit`` steps (default ``steps``). ``continues``: the next rollout goes on from
+    the returned Carry, so nothing is cut here but the bootstrap; else episodes still running at
+    the end are cut (and counted only if they reached the time limit), and the Carry is None.
+
+    ``time_limit`` must be a multiple of ``steps`` and a segment must start from a reset, so that
+    a time limit only ever falls on a rollout's last step (the trainer checks both)."""
     E, A = env.num_envs, env.n_agents
-    obs = env.reset()
+    time_limit = time_limit or steps
     buf: dict[str, list[torch.Tensor]] = {
         k: [] for k in ("obs", "actions", "log_probs", "means", "log_stds", "values", "rewards", "terminated")
     }
-    ep_return = torch.zeros(E, A, device=env.device)
-    ep_success = torch.zeros(E, dtype=torch.bool, device=env.device)
-    ep_length = torch.zeros(E, dtype=torch.long, device=env.device)
-    ep_extras: dict[str, torch.Tensor] = {}
+    if carry is None:
+        obs = env.reset()
+        ep_return = torch.zeros(E, A, device=env.device)
+        ep_success = torch.zeros(E, dtype=torch.bool, device=env.device)
+        ep_length = torch.zeros(E, dtype=torch.long, device=env.device)
+        ep_extras: dict[str, torch.Tensor] = {}
+    else:
+        obs, ep_return, ep_success, ep_length, ep_extras = carry.obs, carry.ep_return, carry.ep_success, carry.ep_length, carry.ep_extras
     finished_returns, finished_success, finished_extras = [], [], []
     for t in range(steps):
         mean, log_std, value = model(obs)
@@ -80,21 +123,25 @@ def collect(
         if success is not None:
             ep_success |= success
         last = t == steps - 1
+        timed_out = ep_length >= time_limit
+        if bool(timed_out.any()) and not (last and not continues):
+            raise RuntimeError(f"a time limit of {time_limit} steps fell inside a rollout of {steps}; segments must start from a reset")
         if terminated.any() or last:
             # Episodes that ended: a termination, or the time limit. An episode restarted after a
             # termination and cut by the end of the rollout is not counted (it is incomplete).
-            done = terminated | (ep_length >= steps)
+            done = terminated | timed_out
             finished_returns.append(ep_return[done].clone())
             finished_success.append(ep_success[done].clone())
             finished_extras.append({k: v[done].clone() for k, v in ep_extras.items()})
             for v in ep_extras.values():
                 v[done] = 0.0
             ep_return[done], ep_success[done], ep_length[done] = 0.0, False, 0
-            if not last:
+            if not last or continues:
                 for i in terminated.nonzero().flatten().tolist():
                     next_obs[i] = env.reset_at(i)[i]  # only env i restarts; the others keep theirs
         obs = next_obs
-    # The rollout ends at the time limit: bootstrap from the final observation's value.
+    # The rollout ends at the time limit, or is cut where the next one goes on: either way the
+    # return is bootstrapped from the value of the observation it stops at.
     _, _, final_value = model(obs)
     stacked = {k: torch.stack(v) for k, v in buf.items()}
     episode_end = stacked["terminated"].clone()
@@ -106,4 +153,4 @@ def collect(
         success=torch.cat(finished_success) if env.has_success else None,
         extras={k: torch.cat([f[k] for f in finished_extras]) for k in ep_extras},
     )
-    return r, stats
+    return r, stats, (Carry(obs, ep_return, ep_success, ep_length, ep_extras) if continues else None)

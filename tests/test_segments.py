@@ -1,0 +1,97 @@
+"""``ppo.rollout_steps``: episodes that go on across iterations, and a resume that stays exact."""
+
+import math
+
+import pytest
+import torch
+
+from conftest import tiny_config
+from hetmarl.checkpoint import CheckpointDir, load_checkpoint
+from hetmarl.curriculum import Callback
+from hetmarl.envs import TeamEnv
+from hetmarl.errors import HetmarlError
+from hetmarl.logger import read_metrics
+from hetmarl.models import build_model
+from hetmarl.ppo import collect, collect_segment
+from hetmarl.train import Trainer, TrainingInterrupted, num_envs_for, train
+
+HALF = ["ppo.rollout_steps=100"]  # het_mass episodes are 200 steps: segments of 2 iterations
+
+
+def comparable(rows):
+    """Metrics without wall-clock columns, NaN (no episode ended) made comparable."""
+    kept = [{k: v for k, v in r.items() if not k.startswith("time/") or k == "time/frames"} for r in rows]
+    return [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in kept]
+
+
+def test_a_rollout_split_in_two_continues_the_same_episodes():
+    cfg = tiny_config("het_mass", "hetgppo")
+    env = TeamEnv(cfg.env, num_envs=3, device="cpu", seed=0)
+    torch.manual_seed(0)
+    model = build_model(cfg.model, env)
+    env.seed(5)
+    whole, whole_stats = collect(env, model, 200, None, deterministic=True)
+    env.seed(5)
+    first, first_stats, carry = collect_segment(env, model, 100, None, True, time_limit=200, continues=True)
+    second, second_stats, end = collect_segment(env, model, 100, None, True, carry=carry, time_limit=200)
+    assert end is None and len(first_stats.returns) == 0  # nothing ended at the cut
+    for key in ("obs", "actions", "rewards", "values"):
+        torch.testing.assert_close(torch.cat([getattr(first, key), getattr(second, key)]), getattr(whole, key), rtol=0, atol=0)
+    # The cut bootstraps from the value where the second part goes on, as inside one rollout.
+    torch.testing.assert_close(first.next_values[-1], second.values[0], rtol=0, atol=0)
+    assert bool(first.episode_end[-1].all()) and not bool(first.terminated[-1].any())
+    torch.testing.assert_close(second_stats.returns, whole_stats.returns)
+
+
+def test_shorter_rollouts_fill_the_batch_with_more_environments():
+    whole, half = tiny_config(), tiny_config(extra=HALF)
+    assert num_envs_for(half) == 2 * num_envs_for(whole)
+    assert Trainer(half).segment == 2 and Trainer(whole).segment == 1
+
+
+@pytest.mark.parametrize("steps, words", [(120, ["ppo.rollout_steps=120", "env.max_steps=200", "100"]), (0, ["ppo.rollout_steps", ">= 1"])])
+def test_rollout_steps_must_divide_the_episode_length(steps, words):
+    with pytest.raises(HetmarlError) as err:
+        tiny_config(extra=[f"ppo.rollout_steps={steps}"])
+    assert all(w in str(err.value) for w in words) and "\n" not in str(err.value)
+
+
+def test_episode_metrics_come_from_the_iteration_where_episodes_end(tmp_path):
+    result = train(tiny_config(extra=[*HALF, "train.iterations=4"]), out=tmp_path / "run", tensorboard=False)
+    rows = read_metrics(result.run_dir / "metrics.csv")
+    rewards = [r["rollout/reward_mean"] for r in rows]
+    assert math.isnan(rewards[0]) and math.isnan(rewards[2])  # het_mass never ends an episode early
+    assert all(math.isfinite(x) for x in rewards[1::2])
+    assert [r["rollout/episodes"] for r in rows] == [0.0, 8.0, 0.0, 8.0]
+    assert [r["time/frames"] for r in rows] == [800.0, 1600.0, 2400.0, 3200.0]
+
+
+def test_checkpoints_for_resuming_are_written_only_where_segments_end(tmp_path):
+    train(tiny_config(extra=[*HALF, "train.iterations=5", "train.checkpoint_every=1"]), out=tmp_path / "run", tensorboard=False)
+    kept = CheckpointDir(tmp_path / "run", 10)
+    iterations = sorted(load_checkpoint(p)["iteration"] for p in (tmp_path / "run" / "checkpoints").glob("iter_*.pt"))
+    assert iterations == [2, 4, 5][-len(iterations) :] and 5 in iterations  # 5: the end of training
+    assert kept.latest() is not None
+
+
+class InterruptAt(Callback):
+    def __init__(self, iteration):
+        self.iteration = iteration
+
+    def on_iteration_start(self, trainer, iteration):
+        if iteration == self.iteration:
+            raise KeyboardInterrupt
+
+
+def test_interrupt_inside_a_segment_falls_back_to_its_start_and_resume_is_exact(tmp_path):
+    cfg = [*HALF, "train.iterations=4", "train.checkpoint_every=10"]
+    full = train(tiny_config(extra=cfg), out=tmp_path / "full", tensorboard=False)
+    with pytest.raises(TrainingInterrupted) as stop:
+        train(tiny_config(extra=cfg), out=tmp_path / "cut", tensorboard=False, callbacks=[InterruptAt(3)])
+    assert stop.value.iteration == 2  # iteration 3 was done, but it is inside the second segment
+    assert load_checkpoint(CheckpointDir(tmp_path / "cut", 3).latest())["iteration"] == 2
+    train(resume=tmp_path / "cut", tensorboard=False)
+    assert comparable(read_metrics(full.run_dir / "metrics.csv")) == comparable(read_metrics(tmp_path / "cut" / "metrics.csv"))
+    a = load_checkpoint(CheckpointDir(full.run_dir, 3).latest())["model"]
+    b = load_checkpoint(CheckpointDir(tmp_path / "cut", 3).latest())["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
