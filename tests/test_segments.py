@@ -56,13 +56,13 @@ def test_rollout_steps_must_divide_the_episode_length(steps, words):
     assert all(w in str(err.value) for w in words) and "\n" not in str(err.value)
 
 
-def test_episode_metrics_come_from_the_iteration_where_episodes_end(tmp_path):
+def test_episode_metrics_are_logged_over_the_whole_segment_where_it_ends(tmp_path):
     result = train(tiny_config(extra=[*HALF, "train.iterations=4"]), out=tmp_path / "run", tensorboard=False)
     rows = read_metrics(result.run_dir / "metrics.csv")
     rewards = [r["rollout/reward_mean"] for r in rows]
-    assert math.isnan(rewards[0]) and math.isnan(rewards[2])  # het_mass never ends an episode early
+    assert math.isnan(rewards[0]) and math.isnan(rewards[2])  # inside a segment: not counted yet
     assert all(math.isfinite(x) for x in rewards[1::2])
-    assert [r["rollout/episodes"] for r in rows] == [0.0, 8.0, 0.0, 8.0]
+    assert [r["rollout/episodes"] for r in rows] == [0.0, 8.0, 0.0, 8.0]  # het_mass: 8 envs, one episode each
     assert [r["time/frames"] for r in rows] == [800.0, 1600.0, 2400.0, 3200.0]
 
 

@@ -36,7 +36,7 @@ from hetmarl.errors import HetmarlError
 from hetmarl.logger import MetricsLogger
 from hetmarl.models import build_model
 from hetmarl.models.diversity import snd, spread_sample
-from hetmarl.ppo import Carry, NonFiniteError, collect_segment, make_batch, update
+from hetmarl.ppo import Carry, EpisodeStats, NonFiniteError, collect_segment, make_batch, update
 from hetmarl.ppo.update import kl_coefficients, make_loss_fn
 from hetmarl.presets import check_config
 from hetmarl.rundir import read_config
@@ -123,6 +123,7 @@ class Trainer:
         # reset, so a checkpoint taken where one ends resumes exactly (rollout.py).
         self.segment = cfg.env.episode_steps // rollout_steps(cfg)
         self.carry: Carry | None = None
+        self.segment_episodes: list[EpisodeStats] = []
 
     @property
     def at_segment_end(self) -> bool:
@@ -191,15 +192,9 @@ class Trainer:
         self.iteration += 1
         self.frames += rollout.frames
         self.elapsed += t2 - t0
-        returns = episodes.returns.mean(-1)  # per-agent return, averaged over agents
-        # With rollout_steps an iteration may see no episode end: its episode metrics are NaN.
-        metrics = {
-            "rollout/reward_mean": float(returns.mean()) if len(returns) else math.nan,
-            "rollout/reward_std": float(returns.std()) if len(returns) > 1 else 0.0,
-            "rollout/success": float(episodes.success.float().mean()) if episodes.success is not None else math.nan,
-            "rollout/episodes": float(len(returns)),
-            **{f"rollout/{k}": _episode_mean(v, episodes.success, k in self.env.spec.success_metrics) for k, v in episodes.extras.items()},
-            **{f"train/{k}": v for k, v in stats.items()},
+        self.segment_episodes.append(episodes)
+        metrics = {**self.episode_metrics(), **{f"train/{k}": v for k, v in stats.items()}}
+        metrics |= {
             "time/frames": float(self.frames),
             "time/fps": rollout.frames / (t2 - t0),
             "time/collect_fps": rollout.frames / (t1 - t0),
@@ -212,6 +207,25 @@ class Trainer:
             cb.on_iteration_end(self, self.iteration - 1, metrics)
             metrics.update(cb.metrics())
         return metrics
+
+    def episode_metrics(self) -> dict[str, float]:
+        """``rollout/*`` of the episodes that ended in this segment, logged where it ends (every
+        iteration by default). Inside a segment they are NaN: the episodes that end early are
+        the quick ones (on give_way the successes), so their share alone would flatter the team."""
+        if not self.at_segment_end:
+            spec = self.env.spec
+            nan = {"rollout/reward_mean": math.nan, "rollout/reward_std": math.nan, "rollout/success": math.nan, "rollout/episodes": 0.0}
+            return nan | {f"rollout/{k}": math.nan for k in (*spec.episode_metrics, *spec.success_metrics)}
+        episodes = EpisodeStats.concat(self.segment_episodes)
+        self.segment_episodes = []
+        returns = episodes.returns.mean(-1)  # per-agent return, averaged over agents
+        return {
+            "rollout/reward_mean": float(returns.mean()) if len(returns) else math.nan,
+            "rollout/reward_std": float(returns.std()) if len(returns) > 1 else 0.0,
+            "rollout/success": float(episodes.success.float().mean()) if episodes.success is not None else math.nan,
+            "rollout/episodes": float(len(returns)),
+            **{f"rollout/{k}": _episode_mean(v, episodes.success, k in self.env.spec.success_metrics) for k, v in episodes.extras.items()},
+        }
 
     def measure_diversity(self, obs: torch.Tensor) -> dict[str, float]:
         """``hetero/snd`` of the policy that collected ``obs``, every ``snd_every`` iterations.

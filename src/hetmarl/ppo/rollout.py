@@ -55,6 +55,16 @@ class EpisodeStats:
     extras: dict[str, torch.Tensor]
     """``{name: [episodes]}`` sums of the scenario's episode metrics (e.g. positional reward)."""
 
+    @staticmethod
+    def concat(parts: list[EpisodeStats]) -> EpisodeStats:
+        """The episodes of several rollouts (the iterations of one segment) as one set."""
+        success = None if parts[0].success is None else torch.cat([p.success for p in parts if p.success is not None])
+        return EpisodeStats(
+            returns=torch.cat([p.returns for p in parts]),
+            success=success,
+            extras={k: torch.cat([p.extras[k] for p in parts]) for k in parts[0].extras},
+        )
+
 
 @dataclass
 class Carry:
