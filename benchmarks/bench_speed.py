@@ -40,7 +40,8 @@ def raw_steps_per_s(env: TeamEnv, steps: int) -> float:
     """VMAS alone: random in-range actions straight into the simulator."""
     vmas_env = env.env
     vmas_env.reset()
-    actions = [torch.rand(env.num_envs, env.act_sizes[i]) * 2 * env.u_range[i, 0] - env.u_range[i, 0] for i in range(env.n_agents)]
+    u = env.u_range[:, 0]
+    actions = [(torch.rand(env.num_envs, env.act_sizes[i], device=env.device) * 2 - 1) * u[i] for i in range(env.n_agents)]
     t = time.perf_counter()
     for _ in range(steps):
         vmas_env.step(actions)
@@ -48,7 +49,7 @@ def raw_steps_per_s(env: TeamEnv, steps: int) -> float:
 
 
 def collect_frames_per_s(env: TeamEnv, model, steps: int) -> float:
-    g = torch.Generator().manual_seed(0)
+    g = torch.Generator(device=env.device).manual_seed(0)
     t = time.perf_counter()
     collect(env, model, steps, g)
     return steps * env.num_envs / (time.perf_counter() - t)
@@ -62,6 +63,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=200, help="steps per raw/collection measurement")
     ap.add_argument("--hidden", type=int, default=None, help="model width (default: the config default)")
     ap.add_argument("--update-threads", type=int, default=None, help="threads of the update (default: every usable core)")
+    ap.add_argument("--device", default="cpu", help="cpu or cuda: simulation and learning on that device")
+    ap.add_argument("--envs", type=int, default=None, help="environments (default: the paper batch's 120); sets ppo.batch_size")
     ap.add_argument("--set", nargs="*", default=[], help="config overrides of every measurement")
     ap.add_argument("--compare", nargs="+", action="append", default=[], help="overrides of a variant timed side by side (repeatable)")
     ap.add_argument("--warmup", type=int, default=1, help="untimed iterations per trainer first (compilation happens in them)")
@@ -70,16 +73,19 @@ def main() -> None:
     torch.set_num_threads(1)
     print(f"machine: {platform.processor() or platform.machine()}, {torch.get_num_threads()} torch thread(s), torch {torch.__version__}")
 
-    extra = list(args.set) + ([f"model.hidden={args.hidden}"] if args.hidden else [])
+    extra = list(args.set) + ([f"model.hidden={args.hidden}"] if args.hidden else []) + [f"train.device={args.device}"]
+    if args.envs:  # e.g. thousands on a GPU: the batch grows with them, episodes stay whole
+        episode = resolve_config("give_way", "paper").env.episode_steps
+        extra.append(f"ppo.batch_size={args.envs * episode}")
     if args.update_threads:
         extra.append(f"train.update_threads={args.update_threads}")
     cfg = resolve_config("give_way", "paper", overrides=extra)
     n_envs = num_envs_for(cfg)
-    env = TeamEnv(cfg.env, n_envs)
-    print(f"give_way, {n_envs} envs (paper preset: {cfg.ppo.batch_size} steps per iteration)")
+    env = TeamEnv(cfg.env, n_envs, device=args.device)
+    print(f"give_way on {args.device}, {n_envs} envs ({cfg.ppo.batch_size} steps per iteration)")
     for name in args.models:
         cfg.model.name = name
-        model = build_model(cfg.model, env).eval()
+        model = build_model(cfg.model, env).to(env.device).eval()
         raw, col = [], []
         for _ in range(args.repeats):
             raw.append(raw_steps_per_s(env, args.steps))
@@ -113,7 +119,8 @@ def main() -> None:
             total, col, upd = (statistics.median(x) for x in zip(*times[v]))
             per_model[name, v] = total
             label = name if v == "default" else f"{name} + {v}"
-            print(f"  {label:8s} {total:6.1f} s  (collection {col:5.1f} s, update {upd:5.1f} s)")
+            frames = cfg.ppo.batch_size / total
+            print(f"  {label:8s} {total:6.1f} s  (collection {col:5.1f} s, update {upd:5.1f} s), {frames:,.0f} frames/s end to end")
         for v in variants:
             if v != "default":
                 print(f"  {name}: {v} / default = {per_model[name, v] / per_model[name, 'default']:.2f}")
@@ -131,7 +138,7 @@ def profile_step(trainer: Trainer, steps: int = 10) -> str:
 
     cfg = trainer.cfg
     steps_needed = cfg.ppo.minibatch_size // trainer.env.num_envs + 1  # one minibatch's worth
-    rollout, _ = collect(trainer.env, trainer.model, steps_needed, torch.Generator().manual_seed(0))
+    rollout, _ = collect(trainer.env, trainer.model, steps_needed, torch.Generator(device=trainer.device).manual_seed(0))
     batch = make_batch(rollout, cfg.ppo)
     mb = batch.take(torch.arange(min(cfg.ppo.minibatch_size, len(batch))))
     per_agent, shared = split_parameters(trainer.model)
