@@ -82,14 +82,14 @@ def trained_team(monkeypatch, target: float, iterations: int = 4):
     extra = [f"model.snd_target={target}", "model.snd_tau=0.1", "ppo.batch_size=1200", "ppo.minibatch_size=200", "ppo.epochs=8"]
     trainer = Trainer(tiny_config(model="dico", extra=extra))
     batches = []
-    real_collect = train_module.collect
+    real_collect = train_module.collect_segment
 
     def recording(*args, **kwargs):
-        rollout, episodes = real_collect(*args, **kwargs)
+        rollout, episodes, carry = real_collect(*args, **kwargs)
         batches.append(rollout.obs.flatten(0, 1))
-        return rollout, episodes
+        return rollout, episodes, carry
 
-    monkeypatch.setattr(train_module, "collect", recording)
+    monkeypatch.setattr(train_module, "collect_segment", recording)
     for _ in range(iterations):
         trainer.run_iteration()
     return trainer.model, batches[-1]

@@ -84,9 +84,8 @@ class ModelConfig:
     aggregation: str = "sum"
     """How messages from the neighbourhood are combined: sum or mean."""
     neighbours: str = "auto"
-    """dense (every agent a candidate sender, masked by range: cost ~ n_agents²), sparse (each
-    receiver's ``max_neighbours`` nearest in range: cost ~ n_agents x K; exact while no agent has
-    more in range) or auto (sparse from 32 agents where ``env.comm_range`` is set; README, Performance)."""
+    """dense (all agents candidate senders, masked by range: cost ~ n_agents²), sparse (each receiver's ``max_neighbours``
+    nearest in range: ~ n_agents x K; exact while none has more in range) or auto (sparse from 16 agents with env.comm_range)."""
     max_neighbours: int = 8
     """The sparse form's K: at most this many messages per receiver, from its nearest in range."""
     init_std: float = 1.0
@@ -109,10 +108,8 @@ class PPOConfig:
     batch_size: int = 60_000
     """Environment steps collected per iteration (rounded up to whole episodes)."""
     rollout_steps: int | None = None
-    """Steps per environment per iteration. None: one whole episode (``env.max_steps``). Fewer
-    (a divisor of the episode length) collect the same batch with more environments and shorter
-    rollouts, episodes going on across iterations; checkpoints for resuming are then written
-    only where a segment of whole episodes ends (docs: README, Training)."""
+    """Steps per env per iteration; None: one whole episode. A divisor of ``env.max_steps`` collects the
+    batch from more envs, episodes going on across iterations (README, Configuration)."""
     minibatch_size: int = 4_096
     """Environment steps per gradient step (each holds every agent's sample)."""
     epochs: int = 40
@@ -151,35 +148,29 @@ class TrainConfig:
     threads: int = 1
     """torch CPU threads while collecting (1 is fastest: simulator steps are many small ops)."""
     update_threads: int | None = None
-    """torch CPU threads for the PPO update. None: every usable core, resolved when a run starts
-    and recorded in its config.yaml (the thread count changes floating-point summation order, so
-    a resumed run must keep it). Sweeps use 1 per run. Two trainings each using every core
-    oversubscribe the machine and run many times slower: give each 1 then."""
+    """torch CPU threads for the PPO update. None: every usable core, recorded in config.yaml when a
+    run starts (it changes summation order, so a resume keeps it). Sweeps use 1 per run: two
+    trainings that each use every core run many times slower."""
     precision: str = "fp32"
-    """Precision of the update's forward pass: fp32, bf16 (autocast; the loss, gradients and Adam's
-    state stay float32) or auto (bf16 where the hardware computes it natively: a CPU with AVX-512
-    BF16 / AMX, or CUDA). Measured in README, Performance (``benchmarks/bench_speed.py``)."""
+    """The update's forward pass: fp32, bf16 (autocast; loss, gradients and Adam's state stay float32)
+    or auto (bf16 where the hardware has it natively: AVX-512 BF16 / AMX, or CUDA)."""
     compile: bool = False
-    """torch.compile the minibatch loss (forward and backward) of the update. Compiling costs tens
-    of seconds when a run starts or resumes and pays off over long runs (README, Performance)."""
+    """torch.compile the update's minibatch loss (tens of seconds when a run starts; README, Performance)."""
     checkpoint_every: int = 10
     """Write a checkpoint every N iterations (and always at the end)."""
     keep_checkpoints: int = 3
     """How many recent checkpoints to keep (the best one is kept in addition)."""
     checkpoint_seconds: float = 60.0
-    """Also checkpoint when this many seconds of wall-clock have passed since the last checkpoint,
-    so a kill loses at most about that much work. 0 disables it (``checkpoint_every`` only)."""
+    """Also checkpoint once this many seconds passed since the last one (a kill loses at most that); 0: off."""
     curriculum: str = "none"
     """Per-iteration curriculum: none, or give_way_collision (paper appendix B)."""
     wandb: str | None = None
     """Weights & Biases project to also log the metrics to. None: off. Logs offline (synced later
     with ``wandb sync``) when there is no network or WANDB_MODE=offline. Needs the ``wandb`` extra."""
     snd_every: int = 0
-    """Log ``hetero/snd`` (System Neural Diversity, docs/heterogeneity.md) every N iterations,
-    measured on up to 2 000 of the iteration's own rollout observations; 0: off. Off by default
-    because it is extra work each time (one forward pass per agent over those observations: about
-    10 ms of CPU for a 2-agent team, benchmarks/bench_snd.py) that tells nothing for a
-    shared-parameter model, whose SND is 0 by definition."""
+    """Log ``hetero/snd`` (docs/heterogeneity.md) every N iterations, on up to 2 000 of the iteration's
+    observations; 0: off, as it costs a forward pass per agent (about 10 ms for 2 agents,
+    benchmarks/bench_snd.py) and a shared-parameter model's SND is 0 by definition."""
 
 
 @dataclass
@@ -230,11 +221,8 @@ class Config:
         _positive_int("ppo.minibatch_size", p.minibatch_size)
         _positive_int("ppo.rollout_steps", p.rollout_steps, allow_none=True)
         if p.rollout_steps is not None and e.max_steps is not None and e.max_steps % p.rollout_steps:
-            divisors = [d for d in range(1, e.max_steps) if e.max_steps % d == 0][-4:]
-            raise HetmarlError(
-                f"ppo.rollout_steps={p.rollout_steps} does not divide the episode length env.max_steps={e.max_steps}; "
-                f"use a divisor such as {', '.join(map(str, divisors))}, or leave it unset for whole episodes"
-            )
+            some = ", ".join([str(d) for d in range(1, e.max_steps) if e.max_steps % d == 0][-4:])
+            raise HetmarlError(f"ppo.rollout_steps={p.rollout_steps} does not divide env.max_steps={e.max_steps}; e.g. {some}, or unset it")
         _positive_int("ppo.epochs", p.epochs)
         _in_open_unit("ppo.clip", p.clip, upper=math.inf)
         _in_unit("ppo.gamma", p.gamma)

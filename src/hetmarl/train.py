@@ -170,14 +170,11 @@ class Trainer:
 
         t0 = time.perf_counter()
         self.model.eval()
-        if self.at_segment_end:  # also the first iteration after a resume: episodes start afresh
-            self.carry = None
+        carry = None if self.at_segment_end else self.carry  # a segment starts from the seeded reset
         continues = (self.iteration + 1) % self.segment != 0
         with torch_threads(cfg.train.threads):
             steps, limit = rollout_steps(cfg), cfg.env.episode_steps
-            rollout, episodes, self.carry = collect_segment(
-                self.env, self.model, steps, self.sampler, carry=self.carry, time_limit=limit, continues=continues
-            )
+            rollout, episodes, self.carry = collect_segment(self.env, self.model, steps, self.sampler, False, carry, limit, continues)
         t1 = time.perf_counter()
         hetero = self.measure_diversity(rollout.obs) if cfg.train.snd_every else {}
         t_update = time.perf_counter()
@@ -209,9 +206,8 @@ class Trainer:
         return metrics
 
     def episode_metrics(self) -> dict[str, float]:
-        """``rollout/*`` of the episodes that ended in this segment, logged where it ends (every
-        iteration by default). Inside a segment they are NaN: the episodes that end early are
-        the quick ones (on give_way the successes), so their share alone would flatter the team."""
+        """``rollout/*`` over the episodes that ended in this segment, where it ends; NaN inside it, as
+        the episodes that end early are the quick ones (on give_way the successes)."""
         if not self.at_segment_end:
             spec = self.env.spec
             nan = {"rollout/reward_mean": math.nan, "rollout/reward_std": math.nan, "rollout/success": math.nan, "rollout/episodes": 0.0}

@@ -55,6 +55,9 @@ class ScenarioSpec:
     ``hetmarl train`` and by the quick scale of ``hetmarl reproduce``."""
 
 
+# Used for scenarios without a spec: VMAS puts position then velocity first in most of them.
+GENERIC_MAX_STEPS = 200
+
 SCENARIOS: dict[str, ScenarioSpec] = {
     spec.name: spec
     for spec in (
@@ -155,11 +158,25 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             episode_metrics=("pos_rew", "rot_rew", "collision_rew"),
             fast={"train.iterations": 40},  # 76 ms per simulator step: ~25 s per iteration on 2 cores
         ),
+        ScenarioSpec(
+            name="navigation",
+            factory="hetmarl.envs.scenarios:Navigation",
+            paper="not in the paper: n_agents robots each reach their own goal; big teams with env.comm_range",
+            max_steps=GENERIC_MAX_STEPS,  # as before it was registered: VMAS sets no episode length
+            # 1 agent per m²: VMAS's own +-1 m square at its default 4 agents, growing with the team.
+            kwargs={"spawn_density": 1.0},
+            success="goal_reached",
+            episode_metrics=("pos_rew", "final_rew"),
+            fast={"train.iterations": 60},  # the fast preset's own fallback; not tuned on navigation
+            departures=(
+                "spawn_density 1: above 4 agents the spawn square grows to +-sqrt(n_agents)/2 m "
+                "(1.5.2: +-1 m for any team, which cannot place 32 agents and their goals 0.25 m apart); "
+                "plain VMAS 1.5.2: --set env.kwargs.spawn_density=null",
+                "success: every agent within its radius of its goal, the condition that ends the episode",
+            ),
+        ),
     )
 }
-
-# Used for scenarios without a spec: VMAS puts position then velocity first in most of them.
-GENERIC_MAX_STEPS = 200
 
 
 def spec_for(name: str) -> ScenarioSpec:

@@ -14,9 +14,12 @@ that the simulation really uses the new values.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from vmas.scenarios.give_way import Scenario as VmasGiveWay
 from vmas.scenarios.joint_passage_size import Scenario as VmasJointPassageSize
+from vmas.scenarios.navigation import Scenario as VmasNavigation
 from vmas.simulator.controllers.velocity_controller import VelocityController
 from vmas.simulator.core import Sphere
 
@@ -127,3 +130,32 @@ class JointPassageSize(VmasJointPassageSize):
             # The parent returns the same dict to every agent: the entry reaches all of them.
             info["crossing_rot"] = orientation * info["passed"]
         return info
+
+
+class Navigation(VmasNavigation):
+    """VMAS 1.5.2's navigation with a spawn square that grows with the team, and a success signal.
+
+    Extra kwarg:
+
+    - ``spawn_density`` (None keeps 1.5.2): at most this many agents per square metre of the
+      square the agents and their goals spawn in. The square's half-widths (``world_spawning_x``
+      and ``_y``, 1.5.2: 1) grow to ``sqrt(n_agents / spawn_density) / 2`` where that is larger,
+      and never shrink. 1.5.2's +-1 m square cannot hold 32 agents and their goals, which all
+      keep 0.25 m apart: VMAS's spawner then retries forever.
+
+    ``goal_reached``: every agent within its own radius of its goal, the condition that ends the
+    episode (``done``). The scenario's ``all_goal_reached``, which pays the final reward, asks for
+    the goal's smaller radius (0.05 m against the agents' 0.1 m): by then the episode has ended.
+    """
+
+    def make_world(self, batch_dim: int, device: torch.device, **kwargs):
+        density = kwargs.pop("spawn_density", None)
+        if density is not None:
+            half = math.sqrt(kwargs.get("n_agents", 4) / float(density)) / 2
+            for key in ("world_spawning_x", "world_spawning_y"):
+                kwargs[key] = max(float(kwargs.get(key, 1.0)), half)
+        return super().make_world(batch_dim, device, **kwargs)
+
+    @property
+    def goal_reached(self) -> torch.Tensor:
+        return self.done()

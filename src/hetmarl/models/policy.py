@@ -29,7 +29,7 @@ from torch import nn
 
 from hetmarl.config import ModelConfig, check_choice
 from hetmarl.models.dico import ESTIMATE_OBSERVATIONS, Deviations
-from hetmarl.models.gnn import AGGREGATIONS, MessagePassing
+from hetmarl.models.gnn import AGGREGATIONS, NEIGHBOURS, MessagePassing
 from hetmarl.models.layers import ACTIVATIONS, AgentLinear, AgentMLP
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0
@@ -56,10 +56,11 @@ MODELS: dict[str, Family] = {
 
 
 def check_model_config(cfg: ModelConfig) -> None:
-    """The names this package owns: model family, activation and aggregation."""
+    """The names this package owns: model family, activation, aggregation and neighbour form."""
     check_choice("model.name", cfg.name, tuple(MODELS))
     check_choice("model.activation", cfg.activation, tuple(ACTIVATIONS))
     check_choice("model.aggregation", cfg.aggregation, AGGREGATIONS)
+    check_choice("model.neighbours", cfg.neighbours, NEIGHBOURS)
 
 
 class ActorCritic(nn.Module):
@@ -89,11 +90,9 @@ class ActorCritic(nn.Module):
         self.register_buffer("agent_index", torch.eye(n_agents), persistent=False)
         enc_in = len(keep) + (n_agents if self.family.index else 0)
         self.encoder = AgentMLP(groups, n_agents, enc_in, h, h, cfg.encoder_layers, act)
-        self.gnn = (
-            MessagePassing(groups, n_agents, h, cfg.message_layers, act, cfg.aggregation, comm_range, cfg.edge_layers, cfg.edge_hidden)
-            if self.family.comm
-            else None
-        )
+        message_args = (cfg.message_layers, act, cfg.aggregation, comm_range, cfg.edge_layers, cfg.edge_hidden)
+        neighbour_args = (cfg.neighbours, cfg.max_neighbours)
+        self.gnn = MessagePassing(groups, n_agents, h, *message_args, *neighbour_args) if self.family.comm else None
         self.policy_head = AgentMLP(groups, n_agents, h, h, 2 * act_dim, cfg.head_layers + 1, act, activate_last=False, last_gain=0.01)
         with torch.no_grad():
             cast(AgentLinear, self.policy_head[-1]).bias[..., act_dim:] = math.log(cfg.init_std)
