@@ -190,7 +190,7 @@ def test_manifest_describes_the_files_and_hashes_them(runs):
         "dim": hidden + 4,
         "layout": {"z": [0, hidden], "pos": [hidden, hidden + 2], "vel": [hidden + 2, hidden + 4]},
     }
-    assert manifest["communication"] == {"used": True, "range": None, "aggregation": "sum", "max_received": 1}
+    assert manifest["communication"] == {"used": True, "range": None, "aggregation": "sum", "max_received": 1, "nearest": None}
     assert set(manifest["versions"]) == {"torch", "onnx", "onnxruntime", "hetmarl"}
     assert all(onnx.load(str(export / n)).opset_import[0].version == manifest["opset"] for n in manifest["sha256"])
 

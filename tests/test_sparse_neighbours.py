@@ -148,3 +148,15 @@ def test_navigation_at_8_agents_with_a_range_trains_one_iteration(tmp_path, caps
     stdout = capsys.readouterr().out
     assert code == 0 and "iterations 1" in stdout and "  success " in stdout, stdout  # navigation now has a success signal
     assert "neighbours: sparse" in (out / "config.yaml").read_text()
+
+
+def test_a_robot_of_a_sparse_model_hears_only_its_k_nearest_in_range():
+    import numpy as np
+
+    from hetmarl.deploy.runtime import neighbours
+
+    positions = np.array([[0.0, 0.0], [0.3, 0.0], [0.0, 0.1], [0.5, 0.0], [0.2, 0.0], [3.0, 0.0]])
+    assert neighbours(positions, 0, 1.0) == [1, 2, 3, 4]  # the dense form: everyone in range
+    assert neighbours(positions, 0, 1.0, nearest=2) == [2, 4]  # the two nearest, in sender order
+    assert neighbours(positions, 0, None, nearest=3) == [1, 2, 4]
+    assert neighbours(positions, 5, 1.0, nearest=2) == []  # nobody in range

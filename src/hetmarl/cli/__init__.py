@@ -7,6 +7,8 @@
 | ``cli.experiments``       | sweep, reproduce                                                |
 | ``cli.deployment``        | export                                                          |
 | ``cli.heterogeneity``     | snd, typing, taxonomy                                           |
+| ``cli.robots``            | robot, sim-plant, deploy-local                                  |
+| ``cli.calibration``       | calibrate                                                       |
 
 Every user error ends as one line on stderr and exit status 2 (Ctrl-C during training: 130,
 after saving the last completed iteration). Each group imports its heavy modules (torch, VMAS)
@@ -20,7 +22,7 @@ import sys
 
 from hetmarl.errors import HetmarlError
 
-COMMAND_GROUPS = ("running", "study", "experiments", "deployment", "heterogeneity")
+COMMAND_GROUPS = ("running", "study", "experiments", "deployment", "heterogeneity", "robots", "calibration")
 
 
 class Parser(argparse.ArgumentParser):
@@ -31,11 +33,11 @@ class Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from hetmarl.cli import deployment, experiments, heterogeneity, running, study
+    from hetmarl.cli import calibration, deployment, experiments, heterogeneity, robots, running, study
 
     p = Parser(prog="hetmarl", description="Train and study heterogeneous multi-robot teams (GPPO / HetGPPO on VMAS).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
-    for group in (running, study, experiments, deployment, heterogeneity):
+    for group in (running, study, experiments, deployment, heterogeneity, robots, calibration):
         group.add_commands(sub)
     return p
 

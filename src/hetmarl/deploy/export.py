@@ -173,6 +173,8 @@ def build_manifest(cfg: Config, env: TeamEnv, model: ActorCritic, run: str, chec
             "range": env.cfg.comm_range if comm else None,
             "aggregation": cfg.model.aggregation if comm else None,
             "max_received": env.n_agents - 1 if comm else 0,
+            # The sparse neighbour form (model.neighbours): a robot uses only its K nearest in range.
+            "nearest": model.gnn.max_neighbours if comm and model.gnn is not None and model.gnn.sparse else None,
         },
         "action": {
             "act_dim": env.act_dim,
