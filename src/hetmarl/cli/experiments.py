@@ -7,8 +7,10 @@ import math
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from hetmarl.sweeps import RunOutcome, default_out_dir, expand, load_sweep, run_sweep
+if TYPE_CHECKING:  # the sweeps package imports torch: only a sweep should wait for it
+    from hetmarl.sweeps import RunOutcome
 
 
 def add_commands(sub) -> None:
@@ -36,6 +38,8 @@ def add_commands(sub) -> None:
 
 
 def _sweep(args) -> int:
+    from hetmarl.sweeps import default_out_dir, expand, load_sweep, run_sweep
+
     spec = load_sweep(args.file)
     runs = expand(spec)  # bad input fails here, before the first line of output
     out = Path(args.out) if args.out else default_out_dir(spec)
