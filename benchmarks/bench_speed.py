@@ -31,7 +31,7 @@ import torch
 from hetmarl.envs import TeamEnv
 from hetmarl.models import build_model
 from hetmarl.ppo import collect
-from hetmarl.ppo.update import clip_gradients, split_parameters
+from hetmarl.ppo.update import clip_gradients, split_parameters, update
 from hetmarl.presets import resolve_config
 from hetmarl.train import Trainer, num_envs_for
 
@@ -68,6 +68,7 @@ def main() -> None:
     ap.add_argument("--set", nargs="*", default=[], help="config overrides of every measurement")
     ap.add_argument("--compare", nargs="+", action="append", default=[], help="overrides of a variant timed side by side (repeatable)")
     ap.add_argument("--warmup", type=int, default=1, help="untimed iterations per trainer first (compilation happens in them)")
+    ap.add_argument("--update-only", action="store_true", help="time only the update, every variant on one shared paper batch")
     ap.add_argument("--profile", action="store_true", help="print a breakdown of one minibatch step of the update per variant")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -98,6 +99,10 @@ def main() -> None:
         f"{cfg.ppo.epochs} epochs, hidden {cfg.model.hidden}), median of {args.iterations}:"
     )
     variants = {"default": []} | {" ".join(o): list(o) for o in args.compare}
+    if args.update_only:
+        for name in args.models:
+            time_updates(name, extra, variants, args.iterations, args.profile)
+        return
     per_model: dict[tuple[str, str], float] = {}
     for name in args.models:
         trainers = {
@@ -129,6 +134,41 @@ def main() -> None:
                 print(f"  {name} {v}: one minibatch step, median of 10: {profile_step(trainer)}")
     if ("gppo", "default") in per_model and ("hetgppo", "default") in per_model:
         print(f"  hetgppo / gppo = {per_model['hetgppo', 'default'] / per_model['gppo', 'default']:.2f}")
+
+
+def time_updates(name: str, extra: list[str], variants: dict[str, list[str]], repeats: int, profile: bool) -> None:
+    """The update of one paper iteration per variant, all on the same collected batch (collection
+    does not depend on these options), alternating so that every variant sees the same load."""
+    from hetmarl.ppo import collect, make_batch
+    from hetmarl.threads import torch_threads
+
+    trainers = {v: Trainer(resolve_config("give_way", "paper", overrides=[f"model.name={name}", *extra, *o])) for v, o in variants.items()}
+    first = trainers["default"]
+    t = time.perf_counter()
+    rollout, _ = collect(first.env, first.model, first.cfg.env.episode_steps, torch.Generator(device=first.device).manual_seed(0))
+    print(f"  {name}: one paper batch collected in {time.perf_counter() - t:.1f} s; update on {first.update_threads} thread(s)")
+    times: dict[str, list[float]] = {v: [] for v in variants}
+    for r in range(repeats + 1):  # the first round warms up (torch.compile compiles in it)
+        for v, trainer in trainers.items():
+            cfg = trainer.cfg
+            trainer.model.load_state_dict(first.model.state_dict())  # every variant updates the same network
+            trainer.model.train()
+            t = time.perf_counter()
+            with torch_threads(trainer.update_threads):
+                batch = make_batch(rollout, cfg.ppo)
+                shuffle = torch.Generator().manual_seed(r)
+                update(trainer.model, trainer.optimizer, batch, cfg.ppo, trainer.kl_coeff, shuffle, None, trainer.loss_fn)
+            elapsed = time.perf_counter() - t
+            if r == 0:
+                print(f"  {name} {v}: first update (warm-up) {elapsed:.1f} s")
+            else:
+                times[v].append(elapsed)
+    base = statistics.median(times["default"])
+    for v, ts in times.items():
+        print(f"  {name} {v:40s} update {statistics.median(ts):6.1f} s   ratio to default {statistics.median(ts) / base:.2f}")
+    if profile:
+        for v, trainer in trainers.items():
+            print(f"  {name} {v}: one minibatch step, median of 10: {profile_step(trainer)}")
 
 
 def profile_step(trainer: Trainer, steps: int = 10) -> str:
