@@ -169,6 +169,28 @@ def time_updates(name: str, extra: list[str], variants: dict[str, list[str]], re
     if profile:
         for v, trainer in trainers.items():
             print(f"  {name} {v}: one minibatch step, median of 10: {profile_step(trainer)}")
+        print(f"  {name} default: where 5 minibatch steps spend their CPU time (torch.profiler, self time)")
+        print(top_ops(first))
+
+
+def top_ops(trainer: Trainer, rows: int = 8) -> str:
+    """The operators that take a minibatch step's time, by self CPU time."""
+    from torch.profiler import ProfilerActivity, profile
+
+    from hetmarl.ppo import make_batch
+
+    cfg = trainer.cfg
+    steps_needed = cfg.ppo.minibatch_size // trainer.env.num_envs + 1
+    rollout, _ = collect(trainer.env, trainer.model, steps_needed, torch.Generator(device=trainer.device).manual_seed(0))
+    mb = make_batch(rollout, cfg.ppo)
+    mb = mb.take(torch.arange(min(cfg.ppo.minibatch_size, len(mb))))
+    coeff = float(trainer.kl_coeff[0])
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(5):
+            loss, _ = trainer.loss_fn(trainer.model, mb, cfg.ppo, coeff)
+            trainer.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+    return prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=rows)
 
 
 def profile_step(trainer: Trainer, steps: int = 10) -> str:
