@@ -23,3 +23,9 @@ for pair in het_mass:het_mass give_way_paper:give_way_paper give_way:give_way \
         run "taxonomy_${scenario}_$model" hetmarl taxonomy "$dir" --episodes 4
     done
 done
+# give_way_paper's HetGPPO episodes end before the default swap step (100): swap inside them.
+for model in gppo hetgppo; do
+    dir="$RUNS/give_way_paper/name=$model,seed=0"
+    run "typing_give_way_paper_${model}_swap30" hetmarl typing "$dir" --episodes 4 --swap-step 30 \
+        --out "$OUT/typing_give_way_paper_${model}_swap30.png"
+done
