@@ -86,3 +86,15 @@ def test_paper_scale_states_the_papers_iterations_and_batches():
     cfg = resolve_config("give_way_paper", paper.preset, overrides=paper.overrides("give_way_paper"))
     assert (cfg.train.iterations, cfg.ppo.batch_size, cfg.ppo.minibatch_size, cfg.ppo.epochs) == (300, 30_000, 2_048, 25)
     assert paper.plan("give_way_paper").seeds == list(range(10))
+
+
+def test_the_command_line_offers_exactly_the_registered_figures_and_scales():
+    from hetmarl.cli import build_parser
+    from hetmarl.paper import SCALES
+    from hetmarl.paper.scales import SCALE_DIR
+
+    assert set(FIGURES) == set(FIGURE_SCENARIOS)  # the parser takes its choices from settings
+    reproduce_parser = build_parser()._subparsers._group_actions[0].choices["reproduce"]
+    name = next(a for a in reproduce_parser._actions if a.dest == "name")
+    assert list(name.choices) == list(FIGURE_SCENARIOS)
+    assert sorted(p.stem for p in SCALE_DIR.glob("*.yaml")) == sorted(SCALES)

@@ -21,14 +21,14 @@ def add_commands(sub) -> None:
     p.add_argument("--ray", metavar="local|auto|ADDRESS", help="run on Ray: start it here (local) or join a cluster")
     p.set_defaults(func=_sweep)
 
-    from hetmarl.paper import FIGURES, SCALES
+    from hetmarl.paper.settings import FIGURE_SCENARIOS, SCALE_NAMES  # light: no torch for --help
 
     r = sub.add_parser("reproduce", help="train, evaluate and plot one figure of the paper, with a report")
-    r.add_argument("name", choices=list(FIGURES))
+    r.add_argument("name", choices=list(FIGURE_SCENARIOS))
     r.add_argument(
         "--scale",
         default="quick",
-        metavar="|".join(SCALES) + "|FILE.yaml",
+        metavar="|".join(SCALE_NAMES) + "|FILE.yaml",
         help="smoke (seconds), quick (laptop), paper (full) or a scale file",
     )
     r.add_argument("--out", default="reproduce", help="output root (default reproduce/SCALE/NAME)")

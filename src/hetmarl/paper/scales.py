@@ -14,9 +14,10 @@ from typing import Any
 
 from hetmarl.config import load_yaml
 from hetmarl.errors import HetmarlError
+from hetmarl.paper.settings import SCALE_NAMES
 from hetmarl.presets import PRESETS
 
-SCALES = ("smoke", "quick", "paper")
+SCALES = SCALE_NAMES
 SCALE_DIR = Path(__file__).parent / "scales"
 KEYS = (
     "description",

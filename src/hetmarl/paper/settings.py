@@ -19,6 +19,9 @@ SCENARIO_B_DEPLOYED = "give_way"
 PASSAGE_SIZE = "joint_passage_size"
 PASSAGE_PACKAGE = "joint_passage"
 
+SCALE_NAMES = ("smoke", "quick", "paper")
+"""The built-in scales, one ``scales/NAME.yaml`` each."""
+
 FIGURE_SCENARIOS: dict[str, tuple[str, ...]] = {
     "fig3-vector-field": (SCENARIO_A,),
     "fig4-give-way": (SCENARIO_B,),
