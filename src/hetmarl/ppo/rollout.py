@@ -117,6 +117,11 @@ def collect_segment(
         ep_extras: dict[str, torch.Tensor] = {}
     else:
         obs, ep_return, ep_success, ep_length, ep_extras = carry.obs, carry.ep_return, carry.ep_success, carry.ep_length, carry.ep_extras
+    # Checked once here, not every step: the longest episode in progress must reach its time limit
+    # at the last step at the latest, and not at all where the next rollout goes on from it.
+    longest = int(ep_length.max()) + steps
+    if longest > time_limit or (continues and longest == time_limit):
+        raise RuntimeError(f"a time limit of {time_limit} steps falls inside a rollout of {steps}; segments must start from a reset")
     finished_returns, finished_success, finished_extras = [], [], []
     for t in range(steps):
         mean, log_std, value = model(obs)
@@ -133,13 +138,10 @@ def collect_segment(
         if success is not None:
             ep_success |= success
         last = t == steps - 1
-        timed_out = ep_length >= time_limit
-        if bool(timed_out.any()) and not (last and not continues):
-            raise RuntimeError(f"a time limit of {time_limit} steps fell inside a rollout of {steps}; segments must start from a reset")
         if terminated.any() or last:
             # Episodes that ended: a termination, or the time limit. An episode restarted after a
             # termination and cut by the end of the rollout is not counted (it is incomplete).
-            done = terminated | timed_out
+            done = terminated | (ep_length >= time_limit)
             finished_returns.append(ep_return[done].clone())
             finished_success.append(ep_success[done].clone())
             finished_extras.append({k: v[done].clone() for k, v in ep_extras.items()})
