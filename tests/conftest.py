@@ -24,3 +24,27 @@ def tiny_config(scenario="het_mass", model="hetgppo", extra=()):
 @pytest.fixture
 def tiny():
     return tiny_config
+
+
+ONE_ITERATION = ["train.iterations=1", "ppo.epochs=1", "ppo.batch_size=400", "ppo.minibatch_size=400", "env.max_steps=50"]
+"""A run of one tiny training iteration: enough to export and deploy, in a second or two."""
+
+
+def exported_runs(tmp_path_factory, cases: dict):
+    """``get(case) -> (run dir, export dir)`` for ``cases[case] = (scenario, family, overrides)``:
+    a one-iteration run and its ``hetmarl export``, each built when first asked for."""
+    from hetmarl.cli import main
+    from hetmarl.train import train
+
+    built = {}
+
+    def get(case):
+        if case not in built:
+            scenario, family, extra = cases[case]
+            root = tmp_path_factory.mktemp(case)
+            train(tiny_config(scenario, family, [*ONE_ITERATION, *extra]), out=root / "run", tensorboard=False)
+            assert main(["export", str(root / "run"), "--out", str(root / "export")]) == 0
+            built[case] = (root / "run", root / "export")
+        return built[case]
+
+    return get

@@ -18,15 +18,13 @@ import pytest
 import torch
 from onnx import numpy_helper
 
-from conftest import tiny_config
+from conftest import exported_runs
 from hetmarl.cli import main
 from hetmarl.envs import TeamEnv
 from hetmarl.evaluate import load_run, policy_for
 from hetmarl.models import ActorCritic, AgentLinear
-from hetmarl.train import train
 
 NAV3 = ["env.kwargs.n_agents=3"]
-ONE_ITERATION = ["train.iterations=1", "ppo.epochs=1", "ppo.batch_size=400", "ppo.minibatch_size=400", "env.max_steps=50"]
 CASES = {
     # name: (scenario, family, overrides): between them sum and mean aggregation, linear and
     # two-layer phi, with and without the edge encoder, a communication range, u_range != 1 and
@@ -45,18 +43,7 @@ RANGE = 1.0  # the reference model's communication range for the 0- and 1-messag
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """Each case's tiny run (one training iteration) and its export, built when first asked for."""
-    built = {}
-
-    def get(case):
-        if case not in built:
-            scenario, family, extra = CASES[case]
-            root = tmp_path_factory.mktemp(case)
-            train(tiny_config(scenario, family, [*ONE_ITERATION, *extra]), out=root / "run", tensorboard=False)
-            assert main(["export", str(root / "run"), "--out", str(root / "export")]) == 0
-            built[case] = (root / "run", root / "export")
-        return built[case]
-
-    return get
+    return exported_runs(tmp_path_factory, CASES)
 
 
 class OnnxRobot:

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import tiny_config
+from conftest import exported_runs
 from hetmarl.cli import main
 from hetmarl.deploy import load_export, load_robot, team_step, wire
 from hetmarl.deploy.local import free_port
@@ -31,9 +31,7 @@ from hetmarl.deploy.transport import Endpoints, open_transport
 from hetmarl.deploy.world import SimWorld, world_config
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import load_run, policy_for
-from hetmarl.train import train
 
-ONE_ITERATION = ["train.iterations=1", "ppo.epochs=1", "ppo.batch_size=400", "ppo.minibatch_size=400", "env.max_steps=50"]
 CASES = {
     # hetgppo: per-robot parameters, give_way's position copy and u_range 0.5; gppo: 3 robots with
     # a communication range that some pairs are within and some not
@@ -47,18 +45,7 @@ ROBOT = [sys.executable, "-m", "hetmarl.deploy.robot_process"]
 @pytest.fixture(scope="module")
 def teams(tmp_path_factory):
     """Each case's tiny run (one training iteration) and its export, built when first asked for."""
-    built = {}
-
-    def get(case):
-        if case not in built:
-            scenario, family, extra = CASES[case]
-            root = tmp_path_factory.mktemp(case)
-            train(tiny_config(scenario, family, [*ONE_ITERATION, *extra]), out=root / "run", tensorboard=False)
-            assert main(["export", str(root / "run"), "--out", str(root / "export")]) == 0
-            built[case] = (root / "run", root / "export")
-        return built[case]
-
-    return get
+    return exported_runs(tmp_path_factory, CASES)
 
 
 def read_log(path):

@@ -7,21 +7,15 @@ import torch
 
 from conftest import tiny_config
 from hetmarl.checkpoint import CheckpointDir, load_checkpoint
-from hetmarl.curriculum import Callback
 from hetmarl.envs import TeamEnv
 from hetmarl.errors import HetmarlError
 from hetmarl.logger import read_metrics
 from hetmarl.models import build_model
 from hetmarl.ppo import collect, collect_segment
 from hetmarl.train import Trainer, TrainingInterrupted, num_envs_for, train
+from test_checkpoint import InterruptAt, comparable  # read_metrics gives one NaN object, so rows compare equal
 
 HALF = ["ppo.rollout_steps=100"]  # het_mass episodes are 200 steps: segments of 2 iterations
-
-
-def comparable(rows):
-    """Metrics without wall-clock columns, NaN (no episode ended) made comparable."""
-    kept = [{k: v for k, v in r.items() if not k.startswith("time/") or k == "time/frames"} for r in rows]
-    return [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in kept]
 
 
 def test_a_rollout_split_in_two_continues_the_same_episodes():
@@ -72,15 +66,6 @@ def test_checkpoints_for_resuming_are_written_only_where_segments_end(tmp_path):
     iterations = sorted(load_checkpoint(p)["iteration"] for p in (tmp_path / "run" / "checkpoints").glob("iter_*.pt"))
     assert iterations == [2, 4, 5][-len(iterations) :] and 5 in iterations  # 5: the end of training
     assert kept.latest() is not None
-
-
-class InterruptAt(Callback):
-    def __init__(self, iteration):
-        self.iteration = iteration
-
-    def on_iteration_start(self, trainer, iteration):
-        if iteration == self.iteration:
-            raise KeyboardInterrupt
 
 
 def test_interrupt_inside_a_segment_falls_back_to_its_start_and_resume_is_exact(tmp_path):
