@@ -48,7 +48,7 @@ def _deploy_local(args) -> int:
 
 
 def add_commands(sub) -> None:
-    from hetmarl.deploy.plant import add_condition_arguments, add_plant_arguments
+    from hetmarl.deploy.plant import add_plant_arguments, add_world_arguments
     from hetmarl.deploy.robot_process import add_robot_arguments
 
     r = sub.add_parser("robot", help="run one robot's exported policy as its own process, over zenoh")
@@ -63,14 +63,7 @@ def add_commands(sub) -> None:
     d.add_argument("run_dir", metavar="RUN")
     d.add_argument("--export", type=Path, metavar="DIR", help="an export of RUN to use (default: export RUN now, to a temporary directory)")
     d.add_argument("--checkpoint", default="last", help="without --export: last, best or a checkpoint file")
-    d.add_argument("--steps", type=int, help="ticks to run (default: the scenario's episode length)")
-    d.add_argument("--rate", type=float, default=20.0, metavar="HZ", help="ticks per second (default 20)")
-    add_condition_arguments(d)
-    d.add_argument("--seed", type=int, help="seeds the world, its noise and the drops (default: hetmarl eval's seed)")
-    d.add_argument("--lockstep", action="store_true", help="no real time: every tick waits for every live robot (reproducible)")
-    d.add_argument("--timeout", type=float, default=10.0, metavar="S", help="--lockstep: seconds to wait for a robot (default 10)")
-    d.add_argument("--log", type=Path, metavar="FILE.jsonl", help="the plant's log of every tick")
-    d.add_argument("--quiet", action="store_true", help="no completion line every second")
+    add_world_arguments(d)
     d.add_argument("--team", help="the team's name on the network (default: one of its own)")
     d.add_argument("--port", type=int, help="the plant's loopback port (default: a free one)")
     d.set_defaults(func=_deploy_local)

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING
 
 from hetmarl.deploy import wire
-from hetmarl.deploy.stopping import Stop, stop_on_signals
+from hetmarl.deploy.stopping import Stop, run_as_module, stop_on_signals
 from hetmarl.deploy.transport import PLANT_LISTEN, Endpoints, Transport, add_transport_arguments, check_team, endpoints_from, open_transport
 from hetmarl.errors import HetmarlError
 
@@ -319,16 +319,21 @@ def run_plant(settings: PlantSettings) -> int:
 def add_plant_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("subject", metavar="RUN_OR_SCENARIO", help="a run directory (its world), or a scenario as hetmarl train sets it up")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. env.kwargs.n_agents=3")
+    add_world_arguments(p)
+    p.add_argument("--wait", type=float, default=60.0, metavar="S", help="seconds to wait for the robots before tick 0 (default 60)")
+    add_transport_arguments(p, PLANT_LISTEN, None)
+
+
+def add_world_arguments(p: argparse.ArgumentParser) -> None:
+    """The run of the simulated world, which ``sim-plant`` and ``deploy-local`` share."""
     p.add_argument("--steps", type=int, help="ticks to run (default: the scenario's episode length)")
     p.add_argument("--rate", type=float, default=20.0, metavar="HZ", help="ticks per second in real time (default 20: give_way's 50 ms)")
     add_condition_arguments(p)
     p.add_argument("--seed", type=int, help="seeds the world, its noise and the drops (default: hetmarl eval's seed)")
-    p.add_argument("--lockstep", action="store_true", help="wait for every live robot's action instead of keeping real time")
+    p.add_argument("--lockstep", action="store_true", help="wait for every live robot's action instead of keeping real time (reproducible)")
     p.add_argument("--timeout", type=float, default=10.0, metavar="S", help="--lockstep: seconds to wait for an action (default 10)")
-    p.add_argument("--wait", type=float, default=60.0, metavar="S", help="seconds to wait for the robots before tick 0 (default 60)")
     p.add_argument("--log", type=Path, metavar="FILE.jsonl", help="write every tick (observations, actions, what was lost) as JSON lines")
     p.add_argument("--quiet", action="store_true", help="no completion line every second")
-    add_transport_arguments(p, PLANT_LISTEN, None)
 
 
 def add_condition_arguments(p: argparse.ArgumentParser) -> None:
@@ -361,13 +366,7 @@ def settings_from(args) -> PlantSettings:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m hetmarl.deploy.plant``: ``hetmarl sim-plant`` without the CLI's other imports."""
-    p = argparse.ArgumentParser(prog="hetmarl sim-plant")
-    add_plant_arguments(p)
-    try:
-        return run_plant(settings_from(p.parse_args(argv)))
-    except HetmarlError as err:
-        print(f"hetmarl: error: {err}", file=sys.stderr)
-        return 2
+    return run_as_module("hetmarl sim-plant", add_plant_arguments, settings_from, run_plant, argv)
 
 
 if __name__ == "__main__":

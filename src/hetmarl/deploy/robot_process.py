@@ -33,7 +33,7 @@ import numpy as np
 
 from hetmarl.deploy import wire
 from hetmarl.deploy.runtime import Robot, in_range, load_robot, stack_received
-from hetmarl.deploy.stopping import Stop, stop_on_signals
+from hetmarl.deploy.stopping import Stop, run_as_module, stop_on_signals
 from hetmarl.deploy.transport import (
     ROBOT_CONNECT,
     ROBOT_LISTEN,
@@ -344,13 +344,7 @@ def settings_from(args) -> RobotSettings:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m hetmarl.deploy.robot_process``: ``hetmarl robot`` without the CLI's other imports."""
-    p = argparse.ArgumentParser(prog="hetmarl robot")
-    add_robot_arguments(p)
-    try:
-        return run_robot(settings_from(p.parse_args(argv)))
-    except HetmarlError as err:
-        print(f"hetmarl: error: {err}", file=sys.stderr)
-        return 2
+    return run_as_module("hetmarl robot", add_robot_arguments, settings_from, run_robot, argv)
 
 
 if __name__ == "__main__":

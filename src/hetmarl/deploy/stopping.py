@@ -10,10 +10,14 @@ second Ctrl-C while shutting down changes nothing.
 
 from __future__ import annotations
 
+import argparse
 import signal
+import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+
+from hetmarl.errors import HetmarlError
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -54,3 +58,16 @@ def stop_on_signals() -> Iterator[Stop]:
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+
+
+def run_as_module(prog: str, add_arguments: Callable, settings_from: Callable, run: Callable, argv: list[str] | None) -> int:
+    """``python -m hetmarl.deploy.MODULE``: the command without the CLI's other imports (a robot then
+    starts in under a second). Parse ``argv``, ``run(settings_from(args))``, and a HetmarlError is
+    one line and exit status 2, as in ``hetmarl``."""
+    p = argparse.ArgumentParser(prog=prog)
+    add_arguments(p)
+    try:
+        return run(settings_from(p.parse_args(argv)))
+    except HetmarlError as err:
+        print(f"hetmarl: error: {err}", file=sys.stderr)
+        return 2
