@@ -173,18 +173,25 @@ def time_updates(name: str, extra: list[str], variants: dict[str, list[str]], re
         print(top_ops(first))
 
 
+def one_minibatch(trainer: Trainer):
+    """A minibatch of the trainer's own rollout, and its KL coefficient as the update passes it."""
+    from hetmarl.ppo import make_batch
+
+    cfg = trainer.cfg
+    steps_needed = cfg.ppo.minibatch_size // trainer.env.num_envs + 1  # one minibatch's worth
+    rollout, _ = collect(trainer.env, trainer.model, steps_needed, torch.Generator(device=trainer.device).manual_seed(0))
+    batch = make_batch(rollout, cfg.ppo)
+    mb = batch.take(torch.arange(min(cfg.ppo.minibatch_size, len(batch)), device=batch.obs.device))
+    coeff = trainer.kl_coeff.float().to(trainer.device) if len(trainer.kl_coeff) > 1 else float(trainer.kl_coeff[0])
+    return mb, coeff
+
+
 def top_ops(trainer: Trainer, rows: int = 8) -> str:
     """The operators that take a minibatch step's time, by self CPU time."""
     from torch.profiler import ProfilerActivity, profile
 
-    from hetmarl.ppo import make_batch
-
     cfg = trainer.cfg
-    steps_needed = cfg.ppo.minibatch_size // trainer.env.num_envs + 1
-    rollout, _ = collect(trainer.env, trainer.model, steps_needed, torch.Generator(device=trainer.device).manual_seed(0))
-    mb = make_batch(rollout, cfg.ppo)
-    mb = mb.take(torch.arange(min(cfg.ppo.minibatch_size, len(mb))))
-    coeff = float(trainer.kl_coeff[0])
+    mb, coeff = one_minibatch(trainer)
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         for _ in range(5):
             loss, _ = trainer.loss_fn(trainer.model, mb, cfg.ppo, coeff)
@@ -195,16 +202,11 @@ def top_ops(trainer: Trainer, rows: int = 8) -> str:
 
 def profile_step(trainer: Trainer, steps: int = 10) -> str:
     """Where one minibatch step of the update goes: forward + loss, backward, clip, Adam (ms)."""
-    from hetmarl.ppo import make_batch
     from hetmarl.threads import torch_threads
 
     cfg = trainer.cfg
-    steps_needed = cfg.ppo.minibatch_size // trainer.env.num_envs + 1  # one minibatch's worth
-    rollout, _ = collect(trainer.env, trainer.model, steps_needed, torch.Generator(device=trainer.device).manual_seed(0))
-    batch = make_batch(rollout, cfg.ppo)
-    mb = batch.take(torch.arange(min(cfg.ppo.minibatch_size, len(batch))))
+    mb, coeff = one_minibatch(trainer)
     per_agent, shared = split_parameters(trainer.model)
-    coeff = trainer.kl_coeff.float() if len(trainer.kl_coeff) > 1 else float(trainer.kl_coeff[0])
     phases: list[list[float]] = []
     trainer.model.train()
     with torch_threads(trainer.update_threads):
