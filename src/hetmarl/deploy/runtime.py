@@ -70,12 +70,12 @@ class Robot:
 def neighbours(positions: np.ndarray, i: int, comm_range: float | None, nearest: int | None = None) -> list[int]:
     """The robots j != i whose messages robot i receives (``positions[j]``: from j's message).
     ``nearest``: a model of the sparse neighbour form hears only its K nearest of those."""
+    distance = np.linalg.norm(positions - positions[i], axis=-1)
     others = [j for j in range(len(positions)) if j != i]
     if comm_range is not None:
-        others = [j for j in others if comm_range > 0 and float(np.linalg.norm(positions[i] - positions[j])) <= comm_range]
+        others = [j for j in others if comm_range > 0 and float(distance[j]) <= comm_range]
     if nearest is not None and len(others) > nearest:
-        by_distance = sorted(others, key=lambda j: float(np.linalg.norm(positions[i] - positions[j])))
-        others = sorted(by_distance[:nearest])
+        others = sorted(sorted(others, key=lambda j: float(distance[j]))[:nearest])
     return others
 
 
