@@ -1,0 +1,85 @@
+"""Iterations, frames and minutes until a run's batch success rate first reaches a threshold.
+
+    python benchmarks/time_to_success.py RUN [RUN ...] [--success 0.9] [--window 10]
+
+Reads each run's metrics.csv (nothing is trained). For each run it prints the model, the seed,
+the first iteration whose ``rollout/success`` reaches ``--success`` with the frames and the
+training wall time (``time/elapsed_s``: collection and updates) at that iteration, the best
+success of the run, and the mean success of its last ``--window`` iterations, so a run that
+reached the threshold once and fell back is visible as such. Then, per model, the median
+iteration and minutes over the runs that reached it, and how many did.
+
+Wall times are what the run measured while it trained, on whatever else shared the machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+
+from hetmarl.errors import HetmarlError
+from hetmarl.rundir import RunDir, open_runs
+
+
+def first_success(run: RunDir, threshold: float) -> dict | None:
+    """The first metrics row whose success reaches ``threshold`` (None when no row does)."""
+    for row in run.metrics():
+        if row.get("rollout/success", math.nan) >= threshold:
+            return row
+    return None
+
+
+def summary(run: RunDir, threshold: float, window: int) -> dict:
+    rows = run.metrics()
+    success = [r["rollout/success"] for r in rows if not math.isnan(r.get("rollout/success", math.nan))]
+    hit = first_success(run, threshold)
+    return {
+        "run": run.name,
+        "model": run.config.model.name,
+        "seed": run.config.train.seed,
+        "iterations": len(rows),
+        "at": None if hit is None else int(hit["iteration"]),
+        "frames": None if hit is None else hit["time/frames"],
+        "minutes": None if hit is None else hit["time/elapsed_s"] / 60,
+        "best": max(success) if success else math.nan,
+        "last": statistics.fmean(success[-window:]) if success else math.nan,
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", help="run directories")
+    parser.add_argument("--success", type=float, default=0.9, help="success threshold (default 0.9)")
+    parser.add_argument("--window", type=int, default=10, help="iterations in the final mean (default 10)")
+    args = parser.parse_args(argv)
+    try:
+        rows = [summary(run, args.success, args.window) for run in open_runs(args.runs)]
+    except HetmarlError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+    print(f"success >= {args.success}: first iteration, frames and training minutes; best; mean of the last {args.window}")
+    for r in sorted(rows, key=lambda r: (r["model"], r["seed"])):
+        reached = (
+            f"iteration {r['at']:4d}  {r['frames'] / 1e6:5.2f} M frames  {r['minutes']:6.1f} min"
+            if r["at"] is not None
+            else f"not within {r['iterations']} iterations".ljust(44)
+        )
+        print(f"{r['model']:8s} seed {r['seed']:<3d} {reached}  best {r['best']:.2f}  last {r['last']:.2f}")
+    for model in sorted({r["model"] for r in rows}):
+        mine = [r for r in rows if r["model"] == model]
+        hits = [r for r in mine if r["at"] is not None]
+        if hits:
+            print(
+                f"{model}: {len(hits)} of {len(mine)} runs reached it; median iteration "
+                f"{statistics.median(r['at'] for r in hits):.0f}, median {statistics.median(r['minutes'] for r in hits):.1f} min"
+            )
+        else:
+            print(f"{model}: 0 of {len(mine)} runs reached it")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
