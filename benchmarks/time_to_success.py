@@ -36,7 +36,7 @@ def summary(run: RunDir, threshold: float, window: int) -> dict:
     success = [r["rollout/success"] for r in rows if not math.isnan(r.get("rollout/success", math.nan))]
     hit = first_success(run, threshold)
     return {
-        "run": run.name,
+        "run": str(run.path),
         "model": run.config.model.name,
         "seed": run.config.train.seed,
         "iterations": len(rows),
@@ -67,7 +67,7 @@ def main(argv=None) -> int:
             if r["at"] is not None
             else f"not within {r['iterations']} iterations".ljust(44)
         )
-        print(f"{r['model']:8s} seed {r['seed']:<3d} {reached}  best {r['best']:.2f}  last {r['last']:.2f}")
+        print(f"{r['model']:8s} seed {r['seed']:<3d} {reached}  best {r['best']:.2f}  last {r['last']:.2f}  {r['run']}")
     for model in sorted({r["model"] for r in rows}):
         mine = [r for r in rows if r["model"] == model]
         hits = [r for r in mine if r["at"] is not None]
