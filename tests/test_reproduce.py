@@ -69,6 +69,20 @@ def test_a_copied_scale_file_runs_as_its_own_scale(tmp_path):
         load_scale(mine)
 
 
+def test_a_report_names_every_config_key_its_scale_sets_beyond_the_iterations(tmp_path):
+    from hetmarl.paper.report import scale_overrides
+    from hetmarl.paper.scales import SCALE_DIR
+
+    mine = tmp_path / "no_contact_penalty.yaml"
+    quick = (SCALE_DIR / "quick.yaml").read_text()
+    mine.write_text(quick.replace("give_way: {seeds: [0]}", "give_way: {seeds: [0], set: {env.kwargs.agent_collision_penalty: 0}}"))
+    ctx = Context("fig8-deployment", load_scale(mine), tmp_path, workers=1, ray=None)
+    assert scale_overrides(ctx, "give_way") == " with the no_contact_penalty scale's overrides `env.kwargs.agent_collision_penalty=0`"
+    assert scale_overrides(ctx, "het_mass") == ""  # the quick scale sets nothing but budgets
+    smoke = Context("fig8-deployment", load_scale("smoke"), tmp_path, workers=1, ray=None)
+    assert "`ppo.batch_size=100`" in scale_overrides(smoke, "give_way") and "train.iterations" not in scale_overrides(smoke, "give_way")
+
+
 def test_quick_scale_trains_each_scenario_for_the_budget_its_registry_entry_owns():
     from hetmarl.envs import SCENARIOS
     from hetmarl.presets import resolve_config

@@ -122,7 +122,7 @@ def settings_lines(ctx: Context) -> list[str]:
             f"- **`{scenario}`** ({len(dirs)} runs): kwargs {kwargs} (VMAS defaults otherwise); {cfg.env.max_steps}-step episodes; "
             f"training observation noise {', '.join(f'{s:g}' for s in noise)}; own position in the node features "
             f"{'on' if own_pos else 'off'}. Preset `{cfg.preset}`"
-            f"{f' with the {ctx.scale.name} scale overrides' if ctx.scale.set else ''}: batch {count(cfg.ppo.batch_size)} "
+            f"{scale_overrides(ctx, scenario)}: batch {count(cfg.ppo.batch_size)} "
             f"({num_envs_for(cfg)} environments × {cfg.env.max_steps} steps), minibatch {count(cfg.ppo.minibatch_size)}, "
             f"{cfg.ppo.epochs} pass{'es' * (cfg.ppo.epochs != 1)}, lr {cfg.ppo.lr:g}, entropy {cfg.ppo.entropy_coeff:g}; "
             f"model width {cfg.model.hidden}, "
@@ -136,6 +136,15 @@ def settings_lines(ctx: Context) -> list[str]:
         levels = ", ".join(f"{s:g}" for s in ctx.scale.training_noise)
         lines.append(f"- {FIGURE_NOTES[ctx.name].format(levels=levels)}")
     return lines
+
+
+def scale_overrides(ctx: Context, scenario: str) -> str:
+    """The config keys the scale sets for ``scenario`` beyond its iteration budget, named so a
+    reader sees each departure from the preset (a scale file's ``set``, global or per scenario)."""
+    keys = {k: v for k, v in ctx.scale.overrides(scenario).items() if k != "train.iterations"}
+    if not keys:
+        return ""
+    return f" with the {ctx.scale.name} scale's overrides " + ", ".join(f"`{k}={v}`" for k, v in sorted(keys.items()))
 
 
 def progress_lines(ctx: Context) -> list[str]:
