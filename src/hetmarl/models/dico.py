@@ -74,10 +74,9 @@ class Deviations(nn.Module):
         self.n_agents, self.target, self.tau = n_agents, cfg.snd_target, cfg.snd_tau
         h, act = cfg.hidden, cfg.activation
         self.encoder = AgentMLP(n_agents, n_agents, in_features, h, h, cfg.encoder_layers, act)
-        self.gnn = MessagePassing(
-            n_agents, n_agents, h, cfg.message_layers, act, cfg.aggregation, comm_range, cfg.edge_layers, cfg.edge_hidden,
-            cfg.neighbours, cfg.max_neighbours,  # the same neighbour form as the shared network
-        )
+        # The same neighbour form as the shared network.
+        graph = (comm_range, cfg.edge_layers, cfg.edge_hidden, cfg.neighbours, cfg.max_neighbours)
+        self.gnn = MessagePassing(n_agents, n_agents, h, cfg.message_layers, act, cfg.aggregation, *graph)
         # Unconstrained (r = 1), near zero at first like the shared mean: the team starts almost
         # homogeneous. With a target, r sets the size anyway, and a near-zero Delta would need a
         # huge r that magnifies every gradient step of the deviations into the actions, faster
