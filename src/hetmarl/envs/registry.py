@@ -81,7 +81,9 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             success="goal_reached",
             eval_rounds=4,
             episode_metrics=("pos_rew", "final_rew", "agent_collision_rew", "obstacle_collision_rew"),
-            fast={"train.iterations": 120},  # HetGPPO needed 62 and 86 before the position copy
+            # HetGPPO solves it at iterations 20-51 (3 seeds) without the robot-collision penalty,
+            # and not within 120 with it (docs/give_way_plateau.md).
+            fast={"train.iterations": 120},
         ),
         ScenarioSpec(
             name="give_way_paper",
