@@ -2,7 +2,8 @@
 # one seed) was ppo.mean_penalty, a loss term on the squared pre-squash action mean whose
 # gradient does not vanish at the tanh bound. These are full trainings with it, today's
 # defaults otherwise, fast preset, three seeds, for comparison with give_way_seeds.yaml and
-# the quick reproduction's seed 0.
+# the quick reproduction's seed 0. The runs reported in docs/give_way_plateau.md were made with
+# `hetmarl train` and these settings, one command per seed, not through this file.
 #   hetmarl sweep benchmarks/sweeps/give_way_mean_penalty.yaml --workers 2
 #   python benchmarks/time_to_success.py runs/sweeps/give_way-mean_penalty/*
 name: give_way-mean_penalty
