@@ -20,21 +20,16 @@ import statistics
 import sys
 
 from hetmarl.errors import HetmarlError
+from hetmarl.paper.figures import first_reaching
 from hetmarl.rundir import RunDir, open_runs
-
-
-def first_success(run: RunDir, threshold: float) -> dict | None:
-    """The first metrics row whose success reaches ``threshold`` (None when no row does)."""
-    for row in run.metrics():
-        if row.get("rollout/success", math.nan) >= threshold:
-            return row
-    return None
 
 
 def summary(run: RunDir, threshold: float, window: int) -> dict:
     rows = run.metrics()
-    success = [r["rollout/success"] for r in rows if not math.isnan(r.get("rollout/success", math.nan))]
-    hit = first_success(run, threshold)
+    every = [r.get("rollout/success", math.nan) for r in rows]  # NaN: no episode ended
+    at = first_reaching(range(len(rows)), every, threshold)
+    hit = None if at is None else rows[at]
+    success = [v for v in every if not math.isnan(v)]
     return {
         "run": str(run.path),
         "model": run.config.model.name,
