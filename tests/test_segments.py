@@ -8,10 +8,12 @@ import torch
 from conftest import tiny_config
 from hetmarl.checkpoint import CheckpointDir, load_checkpoint
 from hetmarl.envs import TeamEnv
+from hetmarl.envs.scripted import scripted_give_way
 from hetmarl.errors import HetmarlError
 from hetmarl.logger import read_metrics
 from hetmarl.models import build_model
-from hetmarl.ppo import collect, collect_segment
+from hetmarl.ppo import Carry, collect, collect_segment, staggered_start
+from hetmarl.presets import resolve_config
 from hetmarl.train import Trainer, TrainingInterrupted, num_envs_for, train
 from test_checkpoint import InterruptAt, comparable  # read_metrics gives one NaN object, so rows compare equal
 
@@ -35,6 +37,42 @@ def test_a_rollout_split_in_two_continues_the_same_episodes():
     torch.testing.assert_close(first.next_values[-1], second.values[0], rtol=0, atol=0)
     assert bool(first.episode_end[-1].all()) and not bool(first.terminated[-1].any())
     torch.testing.assert_close(second_stats.returns, whole_stats.returns)
+
+
+def test_a_staggered_start_spreads_the_episodes_over_the_segment_and_each_env_finishes_one():
+    cfg = tiny_config("het_mass", "hetgppo")
+    env = TeamEnv(cfg.env, num_envs=8, device="cpu", seed=0)
+    torch.manual_seed(0)
+    model = build_model(cfg.model, env)
+    sampler = torch.Generator().manual_seed(0)
+    carry = staggered_start(env, model, 50, 4, sampler)  # het_mass: 200-step episodes, 4 rollouts of 50
+    assert carry.ep_length.tolist() == [0, 50, 100, 150] * 2 and carry.ep_whole is not None and bool(carry.ep_whole.all())
+    ended = []
+    for j in range(4):
+        _, stats, carry = collect_segment(env, model, 50, sampler, False, carry, 200, continues=j < 3)
+        ended.append(len(stats.returns))
+    # Rollout j ends the episodes that were 150 - 50 j steps old; those restarted after them are cut.
+    assert ended == [2, 2, 2, 2] and carry is None
+
+
+def test_an_episode_restarted_in_place_is_not_counted_when_its_time_limit_cuts_it():
+    cfg = tiny_config("het_mass", "hetgppo")
+    env = TeamEnv(cfg.env, num_envs=2, device="cpu", seed=0)
+    model = build_model(cfg.model, env)
+    no = torch.zeros(2, dtype=torch.bool)
+    start = Carry(env.reset(), torch.zeros(2, env.n_agents), no, torch.tensor([150, 150]), {}, torch.tensor([True, False]))
+    _, stats, carry = collect_segment(env, model, 50, None, True, start, 200, continues=True)
+    assert len(stats.returns) == 1  # both reached the limit; only the whole one was an episode
+    assert carry is not None and carry.ep_length.tolist() == [0, 0] and carry.ep_whole is not None and bool(carry.ep_whole.all())
+
+
+def test_a_termination_in_the_warm_up_restarts_the_env_without_moving_its_time_limit():
+    env = TeamEnv(resolve_config("give_way_paper").env, num_envs=4, device="cpu", seed=0)
+    carry = staggered_start(env, scripted_give_way(env), 50, 4, torch.Generator().manual_seed(0))
+    assert carry.ep_length.tolist() == [0, 50, 100, 150]  # the time limits stay on the rollouts' ends
+    # The scripted crossing ends its episode in about 100 steps: the env that began 150 steps ago
+    # finished one and is on a restarted one, which will not count where the time limit cuts it.
+    assert carry.ep_whole is not None and carry.ep_whole.tolist()[0] and not carry.ep_whole.tolist()[3]
 
 
 def test_shorter_rollouts_fill_the_batch_with_more_environments():

@@ -36,7 +36,7 @@ from hetmarl.errors import HetmarlError
 from hetmarl.logger import MetricsLogger
 from hetmarl.models import build_model
 from hetmarl.models.diversity import snd, spread_sample
-from hetmarl.ppo import Carry, EpisodeStats, NonFiniteError, collect_segment, make_batch, update
+from hetmarl.ppo import Carry, EpisodeStats, NonFiniteError, collect_segment, make_batch, staggered_start, update
 from hetmarl.ppo.update import kl_coefficients, make_loss_fn
 from hetmarl.presets import check_config
 from hetmarl.rundir import read_config
@@ -170,10 +170,12 @@ class Trainer:
 
         t0 = time.perf_counter()
         self.model.eval()
-        carry = None if self.at_segment_end else self.carry  # a segment starts from the seeded reset
         continues = (self.iteration + 1) % self.segment != 0
         with torch_threads(cfg.train.threads):
             steps, limit = rollout_steps(cfg), cfg.env.episode_steps
+            carry = self.carry
+            if self.at_segment_end and self.segment > 1:  # from the seeded reset, episodes spread over the segment
+                carry = staggered_start(self.env, self.model, steps, self.segment, self.sampler)
             rollout, episodes, self.carry = collect_segment(self.env, self.model, steps, self.sampler, False, carry, limit, continues)
         t1 = time.perf_counter()
         hetero = self.measure_diversity(rollout.obs) if cfg.train.snd_every else {}

@@ -211,7 +211,12 @@ class TeamEnv:
 
     def reset_at(self, index: int) -> torch.Tensor:
         """Reset one env and return the whole batch's observation (a Python-level loop in VMAS)."""
-        self.env.reset_at(index, return_observations=False)
+        return self.reset_many([index])
+
+    def reset_many(self, indices: list[int]) -> torch.Tensor:
+        """Reset these envs one by one in VMAS, then observe the whole batch once."""
+        for i in indices:
+            self.env.reset_at(i, return_observations=False)
         return self._observe(self.env.get_from_scenario(True, False, False, False)[0])
 
     def step(self, action: torch.Tensor):

@@ -2,7 +2,19 @@
 
 from hetmarl.errors import NonFiniteError
 from hetmarl.ppo.gae import gae
-from hetmarl.ppo.rollout import Carry, EpisodeStats, Rollout, collect, collect_segment
+from hetmarl.ppo.rollout import Carry, EpisodeStats, Rollout, collect, collect_segment, staggered_start
 from hetmarl.ppo.update import Batch, make_batch, update
 
-__all__ = ["Batch", "Carry", "EpisodeStats", "NonFiniteError", "Rollout", "collect", "collect_segment", "gae", "make_batch", "update"]
+__all__ = [
+    "Batch",
+    "Carry",
+    "EpisodeStats",
+    "NonFiniteError",
+    "Rollout",
+    "collect",
+    "collect_segment",
+    "gae",
+    "make_batch",
+    "staggered_start",
+    "update",
+]
