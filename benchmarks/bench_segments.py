@@ -6,7 +6,9 @@
 For each T the same number of frames (the preset's batch) is collected from ``batch / T``
 environments running T steps, as the trainer does with ``ppo.rollout_steps=T`` (T = the episode
 length is the default, whole episodes). The lengths are measured in turn in one process, so the
-ratios are side by side. Prints the median collection time and its ratio to the first T.
+ratios are side by side. Prints the median collection time and its ratio to the first T, and for
+T shorter than an episode the warm-up that starts each segment staggered (``staggered_start``,
+once per ``episode / T`` iterations) and the collection time per iteration with it amortised.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import torch
 
 from hetmarl.envs import TeamEnv
 from hetmarl.models import build_model
-from hetmarl.ppo import collect_segment
+from hetmarl.ppo import collect_segment, staggered_start
 from hetmarl.presets import resolve_config
 
 
@@ -40,16 +42,24 @@ def main() -> None:
     setups = {}
     for steps in args.steps:
         env = TeamEnv(cfg.env, max(1, batch // steps))
-        setups[steps] = (env, build_model(cfg.model, env).eval(), [])
+        setups[steps] = (env, build_model(cfg.model, env).eval(), [], [])
     for _ in range(args.repeats):
-        for steps, (env, model, times) in setups.items():  # in turn: every T sees the same load
+        for steps, (env, model, times, warmups) in setups.items():  # in turn: every T sees the same load
+            sampler = torch.Generator().manual_seed(0)
             t = time.perf_counter()
-            collect_segment(env, model, steps, torch.Generator().manual_seed(0), time_limit=episode, continues=steps < episode)
+            carry = staggered_start(env, model, steps, episode // steps, sampler) if steps < episode else None
+            warmups.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            collect_segment(env, model, steps, sampler, carry=carry, time_limit=episode, continues=steps < episode)
             times.append(time.perf_counter() - t)
     first = statistics.median(setups[args.steps[0]][2])
-    for steps, (env, _, times) in setups.items():
-        t = statistics.median(times)
-        print(f"  T = {steps:4d}: {env.num_envs:5d} envs, collection {t:6.1f} s, ratio {t / first:.2f}")
+    for steps, (env, _, times, warmups) in setups.items():
+        t, w = statistics.median(times), statistics.median(warmups)
+        line = f"  T = {steps:4d}: {env.num_envs:5d} envs, collection {t:6.1f} s, ratio {t / first:.2f}"
+        if steps < episode:
+            per_iteration = t + w / (episode // steps)
+            line += f"; warm-up {w:5.1f} s per segment, with it {per_iteration:5.1f} s an iteration, ratio {per_iteration / first:.2f}"
+        print(line)
 
 
 if __name__ == "__main__":
