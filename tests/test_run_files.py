@@ -1,6 +1,7 @@
 """What a run leaves behind: file modes, checkpoints by wall-clock, restarts, and no process-wide state."""
 
 import os
+import signal
 import stat
 
 import pytest
@@ -12,7 +13,7 @@ from hetmarl.curriculum import Callback
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import evaluate
 from hetmarl.logger import read_metrics
-from hetmarl.threads import torch_threads
+from hetmarl.threads import sigint_deferred, torch_threads
 from hetmarl.train import train
 from test_checkpoint import comparable
 
@@ -111,3 +112,22 @@ def test_torch_threads_restores_on_error():
         assert torch.get_num_threads() == previous + 1
         raise RuntimeError
     assert torch.get_num_threads() == previous
+
+
+def test_a_ctrl_c_inside_sigint_deferred_is_raised_when_the_block_has_ended():
+    before = signal.getsignal(signal.SIGINT)
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        with sigint_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):  # the handler runs between bytecodes: give it some
+                pass
+            done.append("the rest of the block")
+    assert done == ["the rest of the block"] and signal.getsignal(signal.SIGINT) is before
+
+
+def test_sigint_deferred_without_a_ctrl_c_raises_nothing_and_restores_the_handler():
+    before = signal.getsignal(signal.SIGINT)
+    with sigint_deferred():
+        assert signal.getsignal(signal.SIGINT) is not before  # held back while the block runs
+    assert signal.getsignal(signal.SIGINT) is before

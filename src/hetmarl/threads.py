@@ -1,4 +1,5 @@
-"""torch's CPU thread count, changed only for the duration of a ``with`` block.
+"""Process-wide state changed only for the duration of a ``with`` block: torch's CPU thread
+count, and what Ctrl-C does.
 
 ``torch.set_num_threads`` is process-wide: a library call that sets it and returns leaves the
 caller's program running at a thread count it never chose.
@@ -6,6 +7,7 @@ caller's program running at a thread count it never chose.
 
 from __future__ import annotations
 
+import signal
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -23,3 +25,18 @@ def torch_threads(n: int) -> Iterator[None]:
     finally:
         if torch.get_num_threads() != previous:
             torch.set_num_threads(previous)
+
+
+@contextmanager
+def sigint_deferred() -> Iterator[None]:
+    """Hold Ctrl-C (SIGINT) back until the block ends, then raise it as ``KeyboardInterrupt``, so
+    that the block's writes happen all or none (the trainer's metrics row and the state it falls
+    back on). Main thread only, as every signal handler."""
+    caught: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise KeyboardInterrupt

@@ -40,7 +40,7 @@ from hetmarl.ppo import Carry, EpisodeStats, NonFiniteError, collect_segment, ma
 from hetmarl.ppo.update import kl_coefficients, make_loss_fn
 from hetmarl.presets import check_config
 from hetmarl.rundir import read_config
-from hetmarl.threads import torch_threads
+from hetmarl.threads import sigint_deferred, torch_threads
 
 SND_OBSERVATIONS = 2_000
 """Team observations of an iteration's rollout that ``hetero/snd`` is measured on: enough for a
@@ -344,14 +344,14 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
         while trainer.iteration < cfg.train.iterations:
             metrics = trainer.run_iteration()
             is_best = metrics["rollout/reward_mean"] > trainer.best_reward
-            if is_best:
-                trainer.best_reward = metrics["rollout/reward_mean"]
-            logger.log(trainer.iteration, metrics)
-            state = copy.deepcopy(trainer.state_dict())
+            trainer.best_reward = max(trainer.best_reward, metrics["rollout/reward_mean"])  # (NaN: not best)
+            with sigint_deferred():  # a Ctrl-C here would leave a metrics row the fallback state lacks
+                logger.log(trainer.iteration, metrics)
+                state = copy.deepcopy(trainer.state_dict())
+                if trainer.at_segment_end or trainer.iteration == cfg.train.iterations:
+                    snapshot = state
             # Saving reads the snapshot only, so when it happens cannot change what is learned.
             save_pending = save_pending or _checkpoint_due(cfg.train, trainer.iteration, time.monotonic() - last_save)
-            if trainer.at_segment_end or trainer.iteration == cfg.train.iterations:
-                snapshot = state
             if save_pending and (trainer.at_segment_end or trainer.iteration == cfg.train.iterations):
                 ckpts.save(state, is_best=is_best)
                 last_save, save_pending = time.monotonic(), False
