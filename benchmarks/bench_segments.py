@@ -1,14 +1,15 @@
 """Collection time of one batch against the rollout length (``ppo.rollout_steps``).
 
     python benchmarks/bench_segments.py [--scenario give_way] [--preset fast] [--steps 500 100 50]
-                                        [--model hetgppo] [--repeats 2]
+                                        [--model hetgppo] [--repeats 2] [--segment-episodes 1]
 
 For each T the same number of frames (the preset's batch) is collected from ``batch / T``
 environments running T steps, as the trainer does with ``ppo.rollout_steps=T`` (T = the episode
 length is the default, whole episodes). The lengths are measured in turn in one process, so the
 ratios are side by side. Prints the median collection time and its ratio to the first T, and for
 T shorter than an episode the warm-up that starts each segment staggered (``staggered_start``,
-once per ``episode / T`` iterations) and the collection time per iteration with it amortised.
+once per ``segment_episodes * episode / T`` iterations) and the collection time per iteration
+with it amortised.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ def main() -> None:
     ap.add_argument("--model", default="hetgppo")
     ap.add_argument("--steps", type=int, nargs="+", default=[500, 100, 50], help="rollout lengths T to compare")
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--segment-episodes", type=int, default=1, help="ppo.segment_episodes: episodes per warm-up")
     args = ap.parse_args()
     torch.set_num_threads(1)
     cfg = resolve_config(args.scenario, args.preset, overrides=[f"model.name={args.model}"])
@@ -57,7 +59,7 @@ def main() -> None:
         t, w = statistics.median(times), statistics.median(warmups)
         line = f"  T = {steps:4d}: {env.num_envs:5d} envs, collection {t:6.1f} s, ratio {t / first:.2f}"
         if steps < episode:
-            per_iteration = t + w / (episode // steps)
+            per_iteration = t + w / (args.segment_episodes * episode // steps)
             line += f"; warm-up {w:5.1f} s per segment, with it {per_iteration:5.1f} s an iteration, ratio {per_iteration / first:.2f}"
         print(line)
 

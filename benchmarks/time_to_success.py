@@ -6,8 +6,10 @@ Reads each run's metrics.csv (nothing is trained). For each run it prints the mo
 the first iteration whose ``rollout/success`` reaches ``--success`` with the frames and the
 training wall time (``time/elapsed_s``: collection and updates) at that iteration, the best
 success of the run, and the mean success of its last ``--window`` iterations, so a run that
-reached the threshold once and fell back is visible as such. Then, per model, the median
-iteration and minutes over the runs that reached it, and how many did.
+reached the threshold once and fell back is visible as such. Then, per model, how many runs
+reached it and the median iteration and minutes over all of its runs, a run that did not
+reach it counting as slower than every run that did (so the median is "not reached" when half
+or more did not), and the median over those that reached it.
 
 Wall times are what the run measured while it trained, on whatever else shared the machine.
 """
@@ -68,12 +70,21 @@ def main(argv=None) -> int:
         hits = [r for r in mine if r["at"] is not None]
         if hits:
             print(
-                f"{model}: {len(hits)} of {len(mine)} runs reached it; median iteration "
-                f"{statistics.median(r['at'] for r in hits):.0f}, median {statistics.median(r['minutes'] for r in hits):.1f} min"
+                f"{model}: {len(hits)} of {len(mine)} runs reached it; over all runs the median is "
+                f"{median_over_all(mine)}; over those that reached it, iteration "
+                f"{statistics.median(r['at'] for r in hits):.0f} and {statistics.median(r['minutes'] for r in hits):.1f} min"
             )
         else:
             print(f"{model}: 0 of {len(mine)} runs reached it")
     return 0
+
+
+def median_over_all(runs: list[dict]) -> str:
+    """The median run by time to reach the threshold, a run that never did ranking last; "not
+    reached" when that median run did not (for an even count, the upper of the two middle runs)."""
+    ranked = sorted(runs, key=lambda r: (r["at"] is None, r["minutes"] if r["at"] is not None else 0.0))
+    middle = ranked[len(ranked) // 2]
+    return "not reached" if middle["at"] is None else f"iteration {middle['at']}, {middle['minutes']:.1f} min (seed {middle['seed']})"
 
 
 if __name__ == "__main__":

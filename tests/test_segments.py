@@ -118,3 +118,35 @@ def test_interrupt_inside_a_segment_falls_back_to_its_start_and_resume_is_exact(
     a = load_checkpoint(CheckpointDir(full.run_dir, 3).latest())["model"]
     b = load_checkpoint(CheckpointDir(tmp_path / "cut", 3).latest())["model"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_longer_segments_count_each_envs_episodes_where_the_segment_ends(tmp_path):
+    # Two episodes per env between seeded resets: segments of 4 iterations, one warm-up each.
+    result = train(tiny_config(extra=[*HALF, "ppo.segment_episodes=2", "train.iterations=4"]), out=tmp_path / "run", tensorboard=False)
+    assert Trainer(tiny_config(extra=[*HALF, "ppo.segment_episodes=2"])).segment == 4
+    rows = read_metrics(result.run_dir / "metrics.csv")
+    assert [r["rollout/episodes"] for r in rows] == [0.0, 0.0, 0.0, 16.0]  # 8 envs, two whole episodes each
+    assert math.isfinite(rows[3]["rollout/reward_mean"])
+
+
+def test_interrupt_inside_a_longer_segment_falls_back_to_its_start_and_resume_is_exact(tmp_path):
+    cfg = [*HALF, "ppo.segment_episodes=2", "train.iterations=8", "train.checkpoint_every=1"]
+    full = train(tiny_config(extra=cfg), out=tmp_path / "full", tensorboard=False)
+    with pytest.raises(TrainingInterrupted) as stop:
+        train(tiny_config(extra=cfg), out=tmp_path / "cut", tensorboard=False, callbacks=[InterruptAt(6)])
+    assert stop.value.iteration == 4  # iterations 5 and 6 were done, inside the second segment
+    train(resume=tmp_path / "cut", tensorboard=False)
+    assert comparable(read_metrics(full.run_dir / "metrics.csv")) == comparable(read_metrics(tmp_path / "cut" / "metrics.csv"))
+
+
+@pytest.mark.parametrize(
+    "extra, words",
+    [
+        (["ppo.segment_episodes=2"], ["ppo.segment_episodes=2", "ppo.rollout_steps"]),
+        ([*HALF, "ppo.segment_episodes=0"], ["ppo.segment_episodes=0", ">= 1"]),
+    ],
+)
+def test_segment_episodes_needs_segments_and_a_positive_count(extra, words):
+    with pytest.raises(HetmarlError) as err:
+        tiny_config(extra=extra)
+    assert all(w in str(err.value) for w in words) and "\n" not in str(err.value)

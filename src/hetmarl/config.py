@@ -96,11 +96,10 @@ class ModelConfig:
     units (before each agent's ``u_range``, the units of ``hetero/snd``). 0: a homogeneous team;
     negative: unconstrained (the deviations act unscaled). The other families ignore it."""
     snd_tau: float = 0.01
-    """``dico`` only: weight of each new measurement in the running SND estimate the deviations
-    are scaled by, one soft update per gradient step (0.01: the authors', whose iterations take
-    hundreds of steps). The estimate lags deviations that grow, and the team's SND overshoots
-    the target by about that lag: with an iteration of a few dozen steps (the fast preset) 0.1
-    keeps up (measurements in ``hetmarl.models.dico``)."""
+    """``dico`` only: weight of each new measurement in the running SND estimate the deviations are
+    scaled by, one soft update per gradient step (0.01: the authors', whose iterations take hundreds
+    of steps). The estimate lags deviations that grow, and the team's SND overshoots the target by
+    about that lag: with a few dozen steps an iteration (fast preset) 0.1 keeps up (``models.dico``)."""
 
 
 @dataclass
@@ -108,8 +107,10 @@ class PPOConfig:
     batch_size: int = 60_000
     """Environment steps collected per iteration (rounded up to whole episodes)."""
     rollout_steps: int | None = None
-    """Steps per env per iteration; None: one whole episode. A divisor of ``env.max_steps`` collects the
-    batch from more envs, episodes going on across iterations (README, Configuration)."""
+    """Steps per env per iteration, a divisor of ``env.max_steps``, episodes going on across iterations
+    (README, Configuration); None: one whole episode. ``segment_episodes``: how many between resets."""
+    segment_episodes: int = 1
+    """With ``rollout_steps``: episodes per env between two seeded resets (each with a warm-up)."""
     minibatch_size: int = 4_096
     """Environment steps per gradient step (each holds every agent's sample)."""
     epochs: int = 40
@@ -220,6 +221,9 @@ class Config:
         _positive_int("ppo.batch_size", p.batch_size)
         _positive_int("ppo.minibatch_size", p.minibatch_size)
         _positive_int("ppo.rollout_steps", p.rollout_steps, allow_none=True)
+        _positive_int("ppo.segment_episodes", p.segment_episodes)
+        if p.segment_episodes > 1 and p.rollout_steps is None:
+            raise HetmarlError(f"ppo.segment_episodes={p.segment_episodes} needs ppo.rollout_steps (whole episodes start from resets)")
         if p.rollout_steps is not None and e.max_steps is not None and e.max_steps % p.rollout_steps:
             some = ", ".join([str(d) for d in range(1, e.max_steps) if e.max_steps % d == 0][-4:])
             raise HetmarlError(f"ppo.rollout_steps={p.rollout_steps} does not divide env.max_steps={e.max_steps}; e.g. {some}, or unset it")
@@ -370,9 +374,7 @@ def check_choice(key: str, value: Any, valid: tuple) -> None:
 
 
 def _positive_int(key: str, value: Any, allow_none: bool = False) -> None:
-    if value is None and allow_none:
-        return
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+    if not (value is None and allow_none) and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
         raise HetmarlError(f"{key}={value!r} is out of range; it must be an integer >= 1")
 
 
@@ -382,9 +384,7 @@ def _non_negative_int(key: str, value: Any) -> None:
 
 
 def _non_negative(key: str, value: Any, allow_none: bool = False) -> None:
-    if value is None and allow_none:
-        return
-    if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+    if not (value is None and allow_none) and (not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0):
         raise HetmarlError(f"{key}={value!r} is out of range; it must be a number >= 0")
 
 

@@ -121,7 +121,7 @@ class Trainer:
         self.best_reward = -math.inf
         # Episodes go on across the iterations of a segment; each segment starts from a seeded
         # reset, so a checkpoint taken where one ends resumes exactly (rollout.py).
-        self.segment = cfg.env.episode_steps // rollout_steps(cfg)
+        self.segment = cfg.ppo.segment_episodes * cfg.env.episode_steps // rollout_steps(cfg)
         self.carry: Carry | None = None
         self.segment_episodes: list[EpisodeStats] = []
 
@@ -175,7 +175,7 @@ class Trainer:
             steps, limit = rollout_steps(cfg), cfg.env.episode_steps
             carry = self.carry
             if self.at_segment_end and self.segment > 1:  # from the seeded reset, episodes spread over the segment
-                carry = staggered_start(self.env, self.model, steps, self.segment, self.sampler)
+                carry = staggered_start(self.env, self.model, steps, limit // steps, self.sampler)
             rollout, episodes, self.carry = collect_segment(self.env, self.model, steps, self.sampler, False, carry, limit, continues)
         t1 = time.perf_counter()
         hetero = self.measure_diversity(rollout.obs) if cfg.train.snd_every else {}

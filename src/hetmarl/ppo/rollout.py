@@ -109,7 +109,8 @@ def collect_segment(
     the end are cut (and counted only if they reached the time limit), and the Carry is None.
 
     An episode's time limit may only fall on a rollout's last step: ``time_limit`` is a multiple
-    of ``steps`` and a segment starts from a reset or from ``staggered_start`` (checked here)."""
+    of ``steps``, a segment starts from a reset or from ``staggered_start``, and a termination
+    restarts its env in place (checked here)."""
     E, A = env.num_envs, env.n_agents
     time_limit = time_limit or steps
     buf: dict[str, list[torch.Tensor]] = {
@@ -152,7 +153,7 @@ def collect_segment(
             _, _, final_value = model(next_obs)
         if terminated.any() or last:
             # Episodes that ended: a termination, or the time limit. An episode cut by the end of
-            # the rollout, or restarted in place by staggered_start, is not counted (incomplete).
+            # the rollout, or restarted in place (below), is not counted there (incomplete).
             limit = ep_length >= time_limit
             done = terminated | limit
             counted = terminated | (limit & ep_whole)
@@ -161,7 +162,11 @@ def collect_segment(
             finished_extras.append({k: v[counted].clone() for k, v in ep_extras.items()})
             for v in ep_extras.values():
                 v[done] = 0.0
-            ep_return[done], ep_success[done], ep_length[done], ep_whole[done] = 0.0, False, 0, True
+            # A termination restarts the env in place: its time limit stays where it was, on a
+            # rollout's last step, and the restarted episode counts only if it terminates too.
+            ep_return[done], ep_success[done] = 0.0, False
+            ep_whole[terminated & ~limit] = False
+            ep_length[limit], ep_whole[limit] = 0, True
             if not last or continues:
                 for i in done.nonzero().flatten().tolist():
                     next_obs[i] = env.reset_at(i)[i]  # only env i restarts; the others keep theirs
@@ -181,10 +186,10 @@ def collect_segment(
 
 @torch.no_grad()
 def staggered_start(env: TeamEnv, model: torch.nn.Module, steps: int, rollouts: int, generator: torch.Generator | None) -> Carry:
-    """The start of a segment of ``rollouts`` rollouts of ``steps`` steps, its episodes spread
-    over the segment: env e's episode is ``(e % rollouts) * steps`` steps old, so that every
-    rollout holds every phase of an episode (from the same reset, all envs would be at the same
-    step of their episodes in each rollout, and each update would see one phase only).
+    """The start of a segment whose episodes last ``rollouts`` rollouts of ``steps`` steps, the
+    episodes spread over them: env e's episode is ``(e % rollouts) * steps`` steps old, so that
+    every rollout holds every phase of an episode (from the same reset, all envs would be at the
+    same step of their episodes in each rollout, and each update would see one phase only).
 
     The ages are reached by running the policy from a reset, each env starting its episode (a
     restart in place) its age before the end; these warm-up steps are simulated, not trained on.
