@@ -8,12 +8,13 @@ Prints, at the paper preset's number of environments (60 000 steps / 500 = 120 e
   - the trainer's collection frames/s (policy forward + sampling + storage) and its ratio to raw
   - wall time of one paper-preset iteration, split into collection and update, per model
 Medians over repeats; raw and collection are measured alternately in one process so that the
-ratio is side by side. Threads: 1 (the trainer's default).
+ratio is side by side, and the paper iterations of every model alternate too, so that
+hetgppo / gppo is a side-by-side ratio. Threads: 1 (the trainer's default).
 
 ``--compare KEY=VALUE ...`` adds a variant of every model with those config keys (e.g.
 ``model.edge_layers=0``, the raw edge features without the edge encoder); repeat it for more
 variants (``--compare train.precision=bf16 --compare train.compile=true``). Every variant's
-iterations alternate with the default's, each trainer first runs ``--warmup`` untimed iterations
+iterations alternate with the default's and the other models', each trainer first runs ``--warmup`` untimed iterations
 (torch.compile compiles in its first; that time is printed), and the ratio variant / default is
 printed per model. ``--profile`` adds a breakdown of one minibatch step of the update (forward,
 loss, backward, clip, Adam) per variant.
@@ -103,25 +104,29 @@ def main() -> None:
         for name in args.models:
             time_updates(name, extra, variants, args.iterations, args.profile)
         return
+    # Every model and variant is built first and their iterations alternate, so that all of them
+    # see the same machine load and the ratios between models are side by side too.
+    trainers = {
+        (name, v): Trainer(resolve_config("give_way", "paper", overrides=[f"model.name={name}", *extra, *o]))
+        for name in args.models
+        for v, o in variants.items()
+    }
+    print(f"  (update on {next(iter(trainers.values())).update_threads} thread(s); the models' and variants' iterations alternate)")
+    for (name, v), trainer in trainers.items():
+        t = time.perf_counter()
+        for _ in range(args.warmup):
+            trainer.run_iteration()
+        if args.warmup:
+            print(f"  {name} {v}: {args.warmup} warm-up iteration(s) {time.perf_counter() - t:.1f} s")
+    times: dict[tuple[str, str], list] = {key: [] for key in trainers}
+    for _ in range(args.iterations):
+        for key, trainer in trainers.items():
+            m = trainer.run_iteration()
+            times[key].append((m["time/collect_s"] + m["time/update_s"], m["time/collect_s"], m["time/update_s"]))
     per_model: dict[tuple[str, str], float] = {}
     for name in args.models:
-        trainers = {
-            v: Trainer(resolve_config("give_way", "paper", overrides=[f"model.name={name}", *extra, *o])) for v, o in variants.items()
-        }
-        print(f"  ({name}: update on {trainers['default'].update_threads} thread(s))")
-        for v, trainer in trainers.items():
-            t = time.perf_counter()
-            for _ in range(args.warmup):
-                trainer.run_iteration()
-            if args.warmup:
-                print(f"  {name} {v}: {args.warmup} warm-up iteration(s) {time.perf_counter() - t:.1f} s")
-        times: dict[str, list] = {v: [] for v in variants}
-        for _ in range(args.iterations):
-            for v, trainer in trainers.items():  # alternate, so all see the same machine load
-                m = trainer.run_iteration()
-                times[v].append((m["time/collect_s"] + m["time/update_s"], m["time/collect_s"], m["time/update_s"]))
         for v in variants:
-            total, col, upd = (statistics.median(x) for x in zip(*times[v]))
+            total, col, upd = (statistics.median(x) for x in zip(*times[name, v]))
             per_model[name, v] = total
             label = name if v == "default" else f"{name} + {v}"
             frames = cfg.ppo.batch_size / total
@@ -130,8 +135,8 @@ def main() -> None:
             if v != "default":
                 print(f"  {name}: {v} / default = {per_model[name, v] / per_model[name, 'default']:.2f}")
         if args.profile:
-            for v, trainer in trainers.items():
-                print(f"  {name} {v}: one minibatch step, median of 10: {profile_step(trainer)}")
+            for v in variants:
+                print(f"  {name} {v}: one minibatch step, median of 10: {profile_step(trainers[name, v])}")
     if ("gppo", "default") in per_model and ("hetgppo", "default") in per_model:
         print(f"  hetgppo / gppo = {per_model['hetgppo', 'default'] / per_model['gppo', 'default']:.2f}")
 
