@@ -79,9 +79,32 @@ class Carry:
     ep_length: torch.Tensor
     """``[E]`` steps towards each episode's time limit."""
     ep_extras: dict[str, torch.Tensor]
-    ep_whole: torch.Tensor | None = None
+    ep_whole: torch.Tensor
     """``[E]`` bool: the episode began at a reset with ``ep_length`` 0, so reaching the time limit
-    completes it (False after a restart inside ``staggered_start``, which keeps the env's place)."""
+    completes it (False after a restart in place, which keeps the env's place in the schedule)."""
+
+    @staticmethod
+    def start(env: TeamEnv, obs: torch.Tensor) -> Carry:
+        """Every env at the first step of a whole episode, observing ``obs``."""
+        E, device = env.num_envs, env.device
+        zeros = torch.zeros(E, dtype=torch.bool, device=device)
+        return Carry(obs, torch.zeros(E, env.n_agents, device=device), zeros, torch.zeros(E, dtype=torch.long, device=device), {}, ~zeros)
+
+    def add_step(self, reward: torch.Tensor, success: torch.Tensor | None, extras: dict[str, torch.Tensor]) -> None:
+        """Count one step of every env's episode."""
+        self.ep_return += reward
+        self.ep_length += 1
+        for k, v in extras.items():
+            self.ep_extras[k] = self.ep_extras.get(k, 0.0) + v
+        if success is not None:
+            self.ep_success |= success
+
+    def clear(self, envs: torch.Tensor | list[int]) -> None:
+        """Zero the return, success and episode metrics of ``envs`` (their episode begins again);
+        their time limit and ``ep_whole`` are the caller's to set."""
+        self.ep_return[envs], self.ep_success[envs] = 0.0, False
+        for v in self.ep_extras.values():
+            v[envs] = 0.0
 
 
 def collect(
@@ -111,24 +134,15 @@ def collect_segment(
     An episode's time limit may only fall on a rollout's last step: ``time_limit`` is a multiple
     of ``steps``, a segment starts from a reset or from ``staggered_start``, and a termination
     restarts its env in place (checked here)."""
-    E, A = env.num_envs, env.n_agents
     time_limit = time_limit or steps
     buf: dict[str, list[torch.Tensor]] = {
         k: [] for k in ("obs", "actions", "log_probs", "means", "log_stds", "values", "rewards", "terminated")
     }
-    if carry is None:
-        obs = env.reset()
-        ep_return = torch.zeros(E, A, device=env.device)
-        ep_success = torch.zeros(E, dtype=torch.bool, device=env.device)
-        ep_length = torch.zeros(E, dtype=torch.long, device=env.device)
-        ep_extras: dict[str, torch.Tensor] = {}
-        ep_whole = torch.ones(E, dtype=torch.bool, device=env.device)
-    else:
-        obs, ep_return, ep_success, ep_length, ep_extras = carry.obs, carry.ep_return, carry.ep_success, carry.ep_length, carry.ep_extras
-        ep_whole = carry.ep_whole if carry.ep_whole is not None else torch.ones(E, dtype=torch.bool, device=env.device)
+    c = carry if carry is not None else Carry.start(env, env.reset())
+    obs = c.obs
     # Checked once here, not every step: no episode in progress may reach its time limit before
     # the rollout's last step (there the cut bootstraps it; inside, the next value would not).
-    if int(ep_length.max()) + steps > time_limit:
+    if int(c.ep_length.max()) + steps > time_limit:
         raise RuntimeError(f"a time limit of {time_limit} steps falls inside a rollout of {steps}; segments must start from a reset")
     finished_returns, finished_success, finished_extras = [], [], []
     for t in range(steps):
@@ -139,12 +153,7 @@ def collect_segment(
         next_obs, reward, terminated, success, extras = env.step(action)
         for key, x in zip(buf, (obs, action, D.log_prob(action, mean, log_std), mean, log_std, value, reward, terminated)):
             buf[key].append(x)
-        ep_return += reward
-        ep_length += 1
-        for k, v in extras.items():
-            ep_extras[k] = ep_extras.get(k, 0.0) + v
-        if success is not None:
-            ep_success |= success
+        c.add_step(reward, success, extras)
         last = t == steps - 1
         if last:
             # The rollout ends at the time limit, or is cut where the next one goes on: either way
@@ -154,19 +163,17 @@ def collect_segment(
         if terminated.any() or last:
             # Episodes that ended: a termination, or the time limit. An episode cut by the end of
             # the rollout, or restarted in place (below), is not counted there (incomplete).
-            limit = ep_length >= time_limit
+            limit = c.ep_length >= time_limit
             done = terminated | limit
-            counted = terminated | (limit & ep_whole)
-            finished_returns.append(ep_return[counted].clone())
-            finished_success.append(ep_success[counted].clone())
-            finished_extras.append({k: v[counted].clone() for k, v in ep_extras.items()})
-            for v in ep_extras.values():
-                v[done] = 0.0
+            counted = terminated | (limit & c.ep_whole)
+            finished_returns.append(c.ep_return[counted].clone())
+            finished_success.append(c.ep_success[counted].clone())
+            finished_extras.append({k: v[counted].clone() for k, v in c.ep_extras.items()})
             # A termination restarts the env in place: its time limit stays where it was, on a
             # rollout's last step, and the restarted episode counts only if it terminates too.
-            ep_return[done], ep_success[done] = 0.0, False
-            ep_whole[terminated & ~limit] = False
-            ep_length[limit], ep_whole[limit] = 0, True
+            c.clear(done)
+            c.ep_whole[terminated & ~limit] = False
+            c.ep_length[limit], c.ep_whole[limit] = 0, True
             if not last or continues:
                 for i in done.nonzero().flatten().tolist():
                     next_obs[i] = env.reset_at(i)[i]  # only env i restarts; the others keep theirs
@@ -179,9 +186,10 @@ def collect_segment(
     stats = EpisodeStats(
         returns=torch.cat(finished_returns),
         success=torch.cat(finished_success) if env.has_success else None,
-        extras={k: torch.cat([f[k] for f in finished_extras]) for k in ep_extras},
+        extras={k: torch.cat([f[k] for f in finished_extras]) for k in c.ep_extras},
     )
-    return r, stats, (Carry(obs, ep_return, ep_success, ep_length, ep_extras, ep_whole) if continues else None)
+    c.obs = obs
+    return r, stats, (c if continues else None)
 
 
 @torch.no_grad()
@@ -195,37 +203,24 @@ def staggered_start(env: TeamEnv, model: torch.nn.Module, steps: int, rollouts: 
     restart in place) its age before the end; these warm-up steps are simulated, not trained on.
     A termination during them restarts the env without moving its time limit, and the restarted
     episode is counted only if it terminates (``Carry.ep_whole``)."""
-    E, A = env.num_envs, env.n_agents
-    age = (torch.arange(E, device=env.device) % rollouts) * steps
+    age = (torch.arange(env.num_envs, device=env.device) % rollouts) * steps
     warmup = int(age.max())
     starts_at = warmup - age  # the warm-up step where each env begins its episode
-    obs = env.reset()
-    ep_return = torch.zeros(E, A, device=env.device)
-    ep_success = torch.zeros(E, dtype=torch.bool, device=env.device)
-    ep_length = torch.zeros(E, dtype=torch.long, device=env.device)
-    ep_whole = torch.ones(E, dtype=torch.bool, device=env.device)
-    ep_extras: dict[str, torch.Tensor] = {}
+    c = Carry.start(env, env.reset())
     for t in range(warmup + 1):
         starting = (starts_at == t).nonzero().flatten().tolist() if t > 0 else []
         if starting:  # (at t = 0 the reset above began them)
-            obs[starting] = env.reset_many(starting)[starting]
-            ep_return[starting], ep_success[starting], ep_length[starting], ep_whole[starting] = 0.0, False, 0, True
-            for v in ep_extras.values():
-                v[starting] = 0.0
+            c.obs[starting] = env.reset_many(starting)[starting]
+            c.clear(starting)
+            c.ep_length[starting], c.ep_whole[starting] = 0, True
         if t == warmup:
             break
-        mean, log_std, _ = model(obs)
-        obs, reward, terminated, success, extras = env.step(D.sample(mean, log_std, generator))
-        ep_return += reward
-        ep_length += 1
-        for k, v in extras.items():
-            ep_extras[k] = ep_extras.get(k, 0.0) + v
-        if success is not None:
-            ep_success |= success
+        mean, log_std, _ = model(c.obs)
+        c.obs, reward, terminated, success, extras = env.step(D.sample(mean, log_std, generator))
+        c.add_step(reward, success, extras)
         if terminated.any():
             ended = terminated.nonzero().flatten().tolist()
-            obs[ended] = env.reset_many(ended)[ended]
-            ep_return[ended], ep_success[ended], ep_whole[ended] = 0.0, False, False
-            for v in ep_extras.values():
-                v[ended] = 0.0
-    return Carry(obs, ep_return, ep_success, ep_length, ep_extras, ep_whole)
+            c.obs[ended] = env.reset_many(ended)[ended]
+            c.clear(ended)
+            c.ep_whole[ended] = False
+    return c
