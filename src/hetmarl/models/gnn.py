@@ -44,7 +44,7 @@ NEIGHBOURS = ("dense", "sparse", "auto")
 
 AUTO_SPARSE_AGENTS = 16
 """``auto`` is sparse from this team size up (with a communication range). Measured with
-benchmarks/bench_teams.py (README, Performance; K = 8, navigation, 2-core CPU): the sparse update
+benchmarks/bench_teams.py (docs/performance.md; K = 8, navigation, 2-core CPU): the sparse update
 took 0.61 x the dense one's time at 16 agents, 0.38 x at 32 and 0.18 x at 64, but 1.1 to 1.3 x at
 8, where K holds every other agent and the neighbour search is pure overhead."""
 
