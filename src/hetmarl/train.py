@@ -359,7 +359,8 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
                 ckpts.save_best(state)  # for evaluation only, so any iteration will do
             if bar is not None:
                 bar.update(1)
-                bar.set_postfix_str(_postfix(metrics), refresh=False)
+                if not math.isnan(metrics["rollout/reward_mean"]):  # inside a segment: keep its last end's
+                    bar.set_postfix_str(_postfix(metrics), refresh=False)
     except KeyboardInterrupt:
         ckpts.save(snapshot, is_best=False)
         raise TrainingInterrupted(run_dir, snapshot["iteration"]) from None
@@ -393,7 +394,5 @@ def _progress_bar(cfg: Config, start: int):
 
 
 def _postfix(m: dict[str, float]) -> str:
-    parts = [f"fps={m['time/fps']:.0f}", f"reward={m['rollout/reward_mean']:.3f}"]
-    if not math.isnan(m["rollout/success"]):
-        parts.append(f"success={m['rollout/success']:.2f}")
-    return " ".join(parts)
+    success = "" if math.isnan(m["rollout/success"]) else f" success={m['rollout/success']:.2f}"
+    return f"fps={m['time/fps']:.0f} reward={m['rollout/reward_mean']:.3f}{success}"

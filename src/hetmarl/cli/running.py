@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 
 from hetmarl.errors import HetmarlError
@@ -37,16 +38,30 @@ def _train(args) -> int:
     except TrainingInterrupted as stop:
         print(f"hetmarl: {stop}; continue with: hetmarl train --resume {stop.run_dir}", file=sys.stderr)
         return 130
-    m = result.metrics
     print(f"run directory: {result.run_dir}")
-    if m:
-        success = "" if m["rollout/success"] != m["rollout/success"] else f"  success {m['rollout/success']:.2f}"
-        print(
-            f"iterations {result.iterations}  frames {result.frames}  "
-            f"reward {m['rollout/reward_mean']:.3f} ± {m['rollout/reward_std']:.3f}{success}  "
-            f"wall {m['time/elapsed_s']:.0f} s"
-        )
+    if result.metrics:
+        print(_summary(result))
     return 0
+
+
+def _summary(result) -> str:
+    """The run's last figures. With ``ppo.rollout_steps`` episode metrics exist only where a segment
+    ends, so a run stopped inside one reports the last segment end's, and says which."""
+    from hetmarl.rundir import RunDir
+
+    m, where = result.metrics, ""
+    if math.isnan(m["rollout/reward_mean"]):
+        ended = [row for row in RunDir(result.run_dir).metrics() if not math.isnan(row["rollout/reward_mean"])]
+        if not ended:
+            return f"iterations {result.iterations}  frames {result.frames}  no episode has ended yet  wall {m['time/elapsed_s']:.0f} s"
+        where = f" (segment end at iteration {ended[-1]['iteration']:.0f})"
+        m = {**ended[-1], "time/elapsed_s": m["time/elapsed_s"]}
+    success = "" if math.isnan(m["rollout/success"]) else f"  success {m['rollout/success']:.2f}"
+    return (
+        f"iterations {result.iterations}  frames {result.frames}  "
+        f"reward {m['rollout/reward_mean']:.3f} ± {m['rollout/reward_std']:.3f}{success}{where}  "
+        f"wall {m['time/elapsed_s']:.0f} s"
+    )
 
 
 def _eval(args) -> int:
