@@ -17,7 +17,8 @@ variants (``--compare train.precision=bf16 --compare train.compile=true``). Ever
 iterations alternate with the default's and the other models', each trainer first runs ``--warmup`` untimed iterations
 (torch.compile compiles in its first; that time is printed), and the ratio variant / default is
 printed per model. ``--profile`` adds a breakdown of one minibatch step of the update (forward,
-loss, backward, clip, Adam) per variant.
+loss, backward, clip, Adam), with the GFLOP/s of its matrix products against what this machine's
+products of that shape reach right now (float32 and bf16), per variant.
 """
 
 from __future__ import annotations
@@ -32,8 +33,9 @@ import torch
 from hetmarl.envs import TeamEnv
 from hetmarl.models import build_model
 from hetmarl.ppo import collect
-from hetmarl.ppo.update import clip_gradients, split_parameters, update
+from hetmarl.ppo.update import clip_gradients, ppo_loss, split_parameters, update
 from hetmarl.presets import resolve_config
+from hetmarl.threads import usable_cores
 from hetmarl.train import Trainer, num_envs_for
 
 
@@ -99,6 +101,9 @@ def main() -> None:
         f"paper-preset iteration (batch {cfg.ppo.batch_size}, minibatch {cfg.ppo.minibatch_size}, "
         f"{cfg.ppo.epochs} epochs, hidden {cfg.model.hidden}), median of {args.iterations}:"
     )
+    if args.profile:
+        rows = cfg.ppo.minibatch_size * env.n_agents  # a layer's product folds agents into the rows
+        print(f"  this machine now: {product_gauge(rows, cfg.model.hidden, cfg.train.update_threads or usable_cores())}")
     variants = {"default": []} | {" ".join(o): list(o) for o in args.compare}
     if args.update_only:
         for name in args.models:
@@ -227,7 +232,41 @@ def profile_step(trainer: Trainer, steps: int = 10) -> str:
             trainer.optimizer.step()
             phases.append([t1 - t0, t2 - t1, t3 - t2, time.perf_counter() - t3])
     med = [1000 * statistics.median(p) for p in zip(*phases[2:])]
-    return f"forward+loss {med[0]:.1f} ms, backward {med[1]:.1f} ms, clip {med[2]:.1f} ms, Adam {med[3]:.1f} ms, total {sum(med):.1f} ms"
+    flops = step_flops(trainer, mb, coeff)
+    return (
+        f"forward+loss {med[0]:.1f} ms, backward {med[1]:.1f} ms, clip {med[2]:.1f} ms, Adam {med[3]:.1f} ms, total {sum(med):.1f} ms; "
+        f"products {flops / 1e9:.2f} GFLOP, {flops / (med[0] + med[1]) / 1e6:.0f} GFLOP/s over forward and backward"
+    )
+
+
+def step_flops(trainer: Trainer, mb, coeff) -> float:
+    """FLOPs of the matrix products in one minibatch's loss and its backward pass (what
+    ``torch.utils.flop_counter`` counts: matmuls, not the elementwise work around them)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        loss, _ = ppo_loss(trainer.model, mb, trainer.cfg.ppo, coeff)
+        loss.backward()
+    trainer.optimizer.zero_grad(set_to_none=True)
+    return float(counter.get_total_flops())
+
+
+def product_gauge(rows: int, width: int, threads: int | None) -> str:
+    """How fast this machine multiplies matrices of the update's shape right now, in float32 and
+    bf16: the compute counterpart of the raw-VMAS figure, to read a step's GFLOP/s against."""
+    from hetmarl.threads import torch_threads
+
+    rates = []
+    with torch_threads(threads or torch.get_num_threads()):
+        for dtype in (torch.float32, torch.bfloat16):
+            a, b = torch.randn(rows, width, dtype=dtype), torch.randn(width, width, dtype=dtype)
+            for _ in range(5):
+                a @ b
+            t, n = time.perf_counter(), 50
+            for _ in range(n):
+                a @ b
+            rates.append(2 * rows * width * width * n / (time.perf_counter() - t) / 1e9)
+    return f"[{rows}, {width}] x [{width}, {width}] products: float32 {rates[0]:.0f} GFLOP/s, bf16 {rates[1]:.0f} GFLOP/s"
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
 """Process-wide state changed only for the duration of a ``with`` block: torch's CPU thread
-count, and what Ctrl-C does.
+count, and what Ctrl-C does; and how many cores this process may use.
 
 ``torch.set_num_threads`` is process-wide: a library call that sets it and returns leaves the
 caller's program running at a thread count it never chose.
@@ -7,11 +7,20 @@ caller's program running at a thread count it never chose.
 
 from __future__ import annotations
 
+import os
 import signal
 from collections.abc import Iterator
 from contextlib import contextmanager
 
 import torch
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the OS has one), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
 
 
 @contextmanager

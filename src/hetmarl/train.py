@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import copy
 import math
-import os
 import shutil
 import signal
 import time
@@ -40,7 +39,7 @@ from hetmarl.ppo import Carry, EpisodeStats, NonFiniteError, collect_segment, ma
 from hetmarl.ppo.update import kl_coefficients, make_loss_fn
 from hetmarl.presets import check_config
 from hetmarl.rundir import read_config
-from hetmarl.threads import sigint_deferred, torch_threads
+from hetmarl.threads import sigint_deferred, torch_threads, usable_cores
 
 SND_OBSERVATIONS = 2_000
 """Team observations of an iteration's rollout that ``hetero/snd`` is measured on: enough for a
@@ -70,13 +69,6 @@ def resolve_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
-
-
-def usable_cores() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not Linux
-        return max(1, os.cpu_count() or 1)
 
 
 def iteration_seed(seed: int, iteration: int) -> int:

@@ -24,12 +24,7 @@ from typing import Any
 
 from hetmarl.errors import HetmarlError
 from hetmarl.sweeps.spec import RESULT_FILE, RunOutcome, RunSpec, config_difference, finished_outcome
-
-
-def usable_cores() -> int:
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
+from hetmarl.threads import usable_cores
 
 
 def error_line(err: BaseException) -> str:
