@@ -4,7 +4,7 @@ computed, not what it is: same loss and gradients within the option's rounding, 
 import pytest
 import torch
 
-from conftest import tiny_config
+from conftest import TINY, tiny_config
 from hetmarl.envs import TeamEnv
 from hetmarl.models import build_model
 from hetmarl.ppo import collect, make_batch
@@ -73,6 +73,22 @@ def test_compiled_loss_matches_eager_loss_and_gradients():
     for name, g in grads_03.items():
         torch.testing.assert_close(g, ref_grads[name], rtol=1e-4, atol=1e-6, msg=name)
     assert not torch.equal(loss, loss_03)  # 0.45 gave another loss: the coefficient was not frozen in
+
+
+def test_compile_without_a_cpp_compiler_is_one_line_before_anything_is_written(monkeypatch, tmp_path, capsys):
+    pytest.importorskip("torch._inductor")
+    from torch._inductor import config as inductor
+
+    from hetmarl.cli import main
+
+    monkeypatch.setattr(inductor.cpp, "cxx", (None, "no-such-cxx-compiler"))
+    monkeypatch.delenv("TORCH_INDUCTOR_INSTALL_GXX", raising=False)
+    out = tmp_path / "run"
+    sets = [a for kv in [*TINY, "train.compile=true"] for a in ("--set", kv)]
+    code = main(["train", "het_mass", "--out", str(out), "--no-progress", *sets])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "'no-such-cxx-compiler'" in err[0] and "train.compile=false" in err[0]
+    assert not out.exists()
 
 
 def test_trainer_builds_the_loss_its_config_asks_for():

@@ -16,13 +16,15 @@ from __future__ import annotations
 
 import functools
 import math
+import os
+import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 
 from hetmarl.config import PPOConfig
-from hetmarl.errors import NonFiniteError
+from hetmarl.errors import HetmarlError, NonFiniteError
 from hetmarl.models.layers import AgentLinear
 from hetmarl.ppo import distributions as D
 from hetmarl.ppo.gae import gae
@@ -122,6 +124,8 @@ def make_loss_fn(precision: str, compile: bool, device: torch.device) -> LossFn:
     loss: LossFn = functools.partial(ppo_loss, autocast=torch.bfloat16) if bf16 else ppo_loss
     if not compile:
         return loss
+    if device.type == "cpu":
+        check_cpp_compiler()
     compiled = torch.compile(loss, dynamic=False)  # every minibatch of a run has the same size
 
     def compiled_loss(model, mb, cfg, kl_coeff):
@@ -131,6 +135,20 @@ def make_loss_fn(precision: str, compile: bool, device: torch.device) -> LossFn:
         return compiled(model, mb, cfg, coeff)
 
     return compiled_loss
+
+
+def check_cpp_compiler() -> None:
+    """torch.compile's CPU backend builds C++ kernels. Without a compiler it fails in the first
+    minibatch, after the run has started; say so when the trainer is built instead."""
+    from torch._inductor import config as inductor
+
+    names = [c for c in inductor.cpp.cxx if c]  # the ones inductor tries (CXX, else g++ / clang++)
+    if os.environ.get("TORCH_INDUCTOR_INSTALL_GXX") or any(shutil.which(c) for c in names):
+        return
+    tried = " or ".join(repr(c) for c in names)
+    raise HetmarlError(
+        f"train.compile=true on CPU needs a C++ compiler and {tried} is not on PATH: install one, set CXX, or use train.compile=false"
+    )
 
 
 def split_parameters(model: torch.nn.Module) -> tuple[list[torch.nn.Parameter], list[torch.nn.Parameter]]:
