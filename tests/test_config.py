@@ -87,3 +87,16 @@ def test_layout_that_does_not_fit():
 def test_presets_only_name_existing_keys():
     for name in PRESETS:
         resolve_config("joint_passage", name)  # raises on an unknown key
+
+
+def test_auto_device_is_cuda_exactly_when_cuda_is_available(monkeypatch):
+    import torch
+
+    from hetmarl.train import resolve_device
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert resolve_device("auto") == torch.device("cuda") and resolve_device("cpu") == torch.device("cpu")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert resolve_device("auto") == torch.device("cpu")
+    with pytest.raises(HetmarlError, match="no CUDA device"):
+        resolve_device("cuda")
