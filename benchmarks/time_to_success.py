@@ -1,4 +1,4 @@
-"""Iterations, frames and minutes until a run's batch success rate first reaches a threshold.
+"""Iterations, frames and minutes (with seconds) until a run's batch success rate first reaches a threshold.
 
     python benchmarks/time_to_success.py RUN [RUN ...] [--success 0.9] [--window 10]
 
@@ -60,7 +60,7 @@ def main(argv=None) -> int:
     print(f"success >= {args.success}: first iteration, frames and training minutes; best; mean of the last {args.window}")
     for r in sorted(rows, key=lambda r: (r["model"], r["seed"])):
         reached = (
-            f"iteration {r['at']:4d}  {r['frames'] / 1e6:5.2f} M frames  {r['minutes']:6.1f} min"
+            f"iteration {r['at']:4d}  {r['frames'] / 1e6:5.2f} M frames  {r['minutes']:6.1f} min ({r['minutes'] * 60:4.0f} s)"
             if r["at"] is not None
             else f"not within {r['iterations']} iterations".ljust(44)
         )
@@ -69,10 +69,11 @@ def main(argv=None) -> int:
         mine = [r for r in rows if r["model"] == model]
         hits = [r for r in mine if r["at"] is not None]
         if hits:
+            minutes = statistics.median(r["minutes"] for r in hits)
             print(
                 f"{model}: {len(hits)} of {len(mine)} runs reached it; over all runs the median is "
                 f"{median_over_all(mine)}; over those that reached it, iteration "
-                f"{statistics.median(r['at'] for r in hits):.0f} and {statistics.median(r['minutes'] for r in hits):.1f} min"
+                f"{statistics.median(r['at'] for r in hits):.0f} and {minutes:.1f} min ({minutes * 60:.0f} s)"
             )
         else:
             print(f"{model}: 0 of {len(mine)} runs reached it")
@@ -84,7 +85,11 @@ def median_over_all(runs: list[dict]) -> str:
     reached" when that median run did not (for an even count, the upper of the two middle runs)."""
     ranked = sorted(runs, key=lambda r: (r["at"] is None, r["minutes"] if r["at"] is not None else 0.0))
     middle = ranked[len(ranked) // 2]
-    return "not reached" if middle["at"] is None else f"iteration {middle['at']}, {middle['minutes']:.1f} min (seed {middle['seed']})"
+    return (
+        "not reached"
+        if middle["at"] is None
+        else f"iteration {middle['at']}, {middle['minutes']:.1f} min = {60 * middle['minutes']:.0f} s (seed {middle['seed']})"
+    )
 
 
 if __name__ == "__main__":
