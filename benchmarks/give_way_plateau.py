@@ -42,7 +42,7 @@ VARIANTS = {
 
 
 def continue_with(run_dir: str, checkpoint: str, overrides: dict, iterations: int) -> list[dict]:
-    from hetmarl.config import set_key
+    from hetmarl.config_text import set_key
 
     cfg, state, _ = load_run(run_dir, checkpoint)
     cfg = copy.deepcopy(cfg)

@@ -21,6 +21,7 @@ FLOORS = {
     "hetmarl": 0,  # the package's own __init__ (imports nothing)
     "hetmarl.errors": 1,
     "hetmarl.config": 1,
+    "hetmarl.config_text": 1,
     "hetmarl.threads": 2,
     "hetmarl.envs": 2,
     "hetmarl.models": 2,

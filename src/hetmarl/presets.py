@@ -16,7 +16,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from hetmarl.config import Config, EnvConfig, check_choice, config_from_dict, flatten, load_yaml, parse_overrides, set_key
+from hetmarl.config import Config, EnvConfig, check_choice
+from hetmarl.config_text import config_from_dict, flatten, load_yaml, parse_overrides, set_key
 from hetmarl.curriculum import check_curriculum
 from hetmarl.envs.registry import scenario_defaults
 from hetmarl.models import check_model_config

@@ -17,7 +17,8 @@ from functools import cached_property
 from pathlib import Path
 
 from hetmarl.checkpoint import load_checkpoint, resolve_checkpoint
-from hetmarl.config import Config, load_yaml
+from hetmarl.config import Config
+from hetmarl.config_text import load_yaml
 from hetmarl.errors import HetmarlError
 from hetmarl.logger import read_metrics
 from hetmarl.presets import checked_config_from_dict

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from hetmarl.config import parse_overrides
+from hetmarl.config_text import parse_overrides
 from hetmarl.deploy.calib_log import RobotLog, read_log
 from hetmarl.deploy.calib_sim import ACCEL, DELAY, DRAG, FRICTION, Baseline, Candidates, Replay
 from hetmarl.envs import check_scenario

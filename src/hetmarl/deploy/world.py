@@ -25,7 +25,8 @@ import numpy as np
 import torch
 
 from hetmarl.analysis.deployment import completion
-from hetmarl.config import Config, parse_overrides, set_key
+from hetmarl.config import Config
+from hetmarl.config_text import parse_overrides, set_key
 from hetmarl.envs import TeamEnv, check_scenario
 from hetmarl.errors import HetmarlError
 from hetmarl.presets import check_config, resolve_config

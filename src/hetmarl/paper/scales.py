@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hetmarl.config import load_yaml
+from hetmarl.config_text import load_yaml
 from hetmarl.errors import HetmarlError
 from hetmarl.paper.settings import SCALE_NAMES
 from hetmarl.presets import PRESETS

@@ -29,7 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hetmarl.config import Config, load_yaml, set_key
+from hetmarl.config import Config
+from hetmarl.config_text import load_yaml, set_key
 from hetmarl.errors import HetmarlError
 from hetmarl.presets import PRESETS, resolve_config
 from hetmarl.rundir import read_config
