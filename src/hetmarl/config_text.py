@@ -81,11 +81,10 @@ def set_key(cfg: Config, dotted: str, value: Any) -> None:
     names = [f.name for f in dataclasses.fields(section)]
     if parts[1] not in names:
         raise HetmarlError(f"unknown config key {dotted!r}; {parts[0]} has: {', '.join(names)}")
-    current = getattr(section, parts[1])
-    setattr(section, parts[1], _coerce(dotted, value, current, section, parts[1]))
+    setattr(section, parts[1], _coerce(dotted, value, section, parts[1]))
 
 
-def _coerce(dotted: str, value: Any, current: Any, section: Any, name: str) -> Any:
+def _coerce(dotted: str, value: Any, section: Any, name: str) -> Any:
     """Light type checking: ints where ints are expected, numbers where floats are."""
     kind = {f.name: f.type for f in dataclasses.fields(section)}[name]
     if value is None:
@@ -119,6 +118,8 @@ def _coerce(dotted: str, value: Any, current: Any, section: Any, name: str) -> A
 
 
 def flatten(data: dict, prefix: str = "") -> dict[str, Any]:
+    """Nested sections to dotted keys (``{"ppo": {"lr": 1}}`` -> ``{"ppo.lr": 1}``); each entry of
+    ``env.kwargs`` becomes ``env.kwargs.NAME``, its value kept whole (a scenario's kwarg may be a mapping)."""
     flat: dict[str, Any] = {}
     for key, value in data.items():
         dotted = f"{prefix}{key}"
