@@ -35,7 +35,7 @@ from hetmarl.models import build_model
 from hetmarl.ppo import collect
 from hetmarl.ppo.update import clip_gradients, ppo_loss, split_parameters, update
 from hetmarl.presets import resolve_config
-from hetmarl.threads import usable_cores
+from hetmarl.threads import torch_threads, usable_cores
 from hetmarl.train import Trainer, num_envs_for
 
 
@@ -150,7 +150,6 @@ def time_updates(name: str, extra: list[str], variants: dict[str, list[str]], re
     """The update of one paper iteration per variant, all on the same collected batch (collection
     does not depend on these options), alternating so that every variant sees the same load."""
     from hetmarl.ppo import collect, make_batch
-    from hetmarl.threads import torch_threads
 
     trainers = {v: Trainer(resolve_config("give_way", "paper", overrides=[f"model.name={name}", *extra, *o])) for v, o in variants.items()}
     first = trainers["default"]
@@ -212,8 +211,6 @@ def top_ops(trainer: Trainer, rows: int = 8) -> str:
 
 def profile_step(trainer: Trainer, steps: int = 10) -> str:
     """Where one minibatch step of the update goes: forward + loss, backward, clip, Adam (ms)."""
-    from hetmarl.threads import torch_threads
-
     cfg = trainer.cfg
     mb, coeff = one_minibatch(trainer)
     per_agent, shared = split_parameters(trainer.model)
@@ -251,13 +248,11 @@ def step_flops(trainer: Trainer, mb, coeff) -> float:
     return float(counter.get_total_flops())
 
 
-def product_gauge(rows: int, width: int, threads: int | None) -> str:
+def product_gauge(rows: int, width: int, threads: int) -> str:
     """How fast this machine multiplies matrices of the update's shape right now, in float32 and
     bf16: the compute counterpart of the raw-VMAS figure, to read a step's GFLOP/s against."""
-    from hetmarl.threads import torch_threads
-
     rates = []
-    with torch_threads(threads or torch.get_num_threads()):
+    with torch_threads(threads):
         for dtype in (torch.float32, torch.bfloat16):
             a, b = torch.randn(rows, width, dtype=dtype), torch.randn(width, width, dtype=dtype)
             for _ in range(5):

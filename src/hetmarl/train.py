@@ -337,14 +337,15 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
             metrics = trainer.run_iteration()
             is_best = metrics["rollout/reward_mean"] > trainer.best_reward
             trainer.best_reward = max(trainer.best_reward, metrics["rollout/reward_mean"])  # (NaN: not best)
+            resumable = trainer.at_segment_end or trainer.iteration == cfg.train.iterations
             with sigint_deferred():  # a Ctrl-C here would leave a metrics row the fallback state lacks
                 logger.log(trainer.iteration, metrics)
                 state = copy.deepcopy(trainer.state_dict())
-                if trainer.at_segment_end or trainer.iteration == cfg.train.iterations:
+                if resumable:
                     snapshot = state
             # Saving reads the snapshot only, so when it happens cannot change what is learned.
             save_pending = save_pending or _checkpoint_due(cfg.train, trainer.iteration, time.monotonic() - last_save)
-            if save_pending and (trainer.at_segment_end or trainer.iteration == cfg.train.iterations):
+            if save_pending and resumable:
                 ckpts.save(state, is_best=is_best)
                 last_save, save_pending = time.monotonic(), False
             elif is_best:

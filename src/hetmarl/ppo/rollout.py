@@ -106,6 +106,15 @@ class Carry:
         for v in self.ep_extras.values():
             v[envs] = 0.0
 
+    def restart(self, env: TeamEnv, envs: list[int], whole: bool) -> None:
+        """Reset ``envs`` and begin their episodes again: a whole episode with its time limit
+        restarted, or (``whole`` False) a restart in place that keeps the env's time limit."""
+        self.obs[envs] = env.reset_many(envs)[envs]
+        self.clear(envs)
+        self.ep_whole[envs] = whole
+        if whole:
+            self.ep_length[envs] = 0
+
 
 def collect(
     env: TeamEnv, model: torch.nn.Module, steps: int, generator: torch.Generator | None, deterministic: bool = False
@@ -210,17 +219,12 @@ def staggered_start(env: TeamEnv, model: torch.nn.Module, steps: int, rollouts: 
     for t in range(warmup + 1):
         starting = (starts_at == t).nonzero().flatten().tolist() if t > 0 else []
         if starting:  # (at t = 0 the reset above began them)
-            c.obs[starting] = env.reset_many(starting)[starting]
-            c.clear(starting)
-            c.ep_length[starting], c.ep_whole[starting] = 0, True
+            c.restart(env, starting, whole=True)
         if t == warmup:
             break
         mean, log_std, _ = model(c.obs)
         c.obs, reward, terminated, success, extras = env.step(D.sample(mean, log_std, generator))
         c.add_step(reward, success, extras)
         if terminated.any():
-            ended = terminated.nonzero().flatten().tolist()
-            c.obs[ended] = env.reset_many(ended)[ended]
-            c.clear(ended)
-            c.ep_whole[ended] = False
+            c.restart(env, terminated.nonzero().flatten().tolist(), whole=False)
     return c
