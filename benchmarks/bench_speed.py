@@ -30,13 +30,14 @@ import time
 
 import torch
 
+from hetmarl.collection import num_envs_for
 from hetmarl.envs import TeamEnv
 from hetmarl.models import build_model
 from hetmarl.ppo import collect
 from hetmarl.ppo.update import clip_gradients, ppo_loss, split_parameters, update
 from hetmarl.presets import resolve_config
 from hetmarl.threads import torch_threads, usable_cores
-from hetmarl.train import Trainer, num_envs_for
+from hetmarl.train import Trainer
 
 
 def raw_steps_per_s(env: TeamEnv, steps: int) -> float:

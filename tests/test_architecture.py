@@ -31,6 +31,7 @@ FLOORS = {
     "hetmarl.curriculum": 2,
     "hetmarl.presets": 3,
     "hetmarl.rundir": 3,
+    "hetmarl.collection": 3,
     "hetmarl.train": 4,
     "hetmarl.evaluate": 4,
     "hetmarl.render": 4,

@@ -132,13 +132,13 @@ def test_resume_from_cli_extends_a_run(trained_run, capsys):
     assert_one_line_error(code, err, "--resume")
 
 
-def test_a_run_stopped_inside_a_segment_reports_the_last_segment_end(tmp_path, capsys):
-    # 100-step segments of het_mass's 200-step episodes: iteration 2 ends a segment, 3 does not.
+def test_a_run_stopped_inside_a_round_of_episodes_reports_the_last_rounds(tmp_path, capsys):
+    # 100-step rollouts of het_mass's 200-step episodes: iteration 2 ends a round of episodes, 3 does not.
     out = tmp_path / "run"
     code, stdout, _ = run_cli(capsys, "train", "het_mass", "--out", str(out), "--no-progress", *SET, "--set", "ppo.rollout_steps=100")
     assert code == 0
     summary = stdout.strip().splitlines()[-1]
-    assert "iterations 3" in summary and "(segment end at iteration 2)" in summary and "nan" not in summary
+    assert "iterations 3" in summary and "(episodes ending at iteration 2)" in summary and "nan" not in summary
     ended = [line for line in (out / "metrics.csv").read_text().splitlines()[1:] if line.split(",")[1]]
     assert [line.split(",")[0] for line in ended] == ["2"]  # the one row with episode metrics
 

@@ -7,6 +7,7 @@ import torch
 
 from conftest import tiny_config
 from hetmarl.checkpoint import CheckpointDir, load_checkpoint
+from hetmarl.collection import num_envs_for
 from hetmarl.envs import TeamEnv
 from hetmarl.envs.scripted import scripted_give_way
 from hetmarl.errors import HetmarlError
@@ -14,7 +15,7 @@ from hetmarl.logger import read_metrics
 from hetmarl.models import build_model
 from hetmarl.ppo import Carry, collect, collect_segment, staggered_start
 from hetmarl.presets import resolve_config
-from hetmarl.train import Trainer, TrainingInterrupted, num_envs_for, train
+from hetmarl.train import Trainer, TrainingInterrupted, train
 from test_checkpoint import InterruptAt, comparable  # read_metrics gives one NaN object, so rows compare equal
 
 HALF = ["ppo.rollout_steps=100"]  # het_mass episodes are 200 steps: segments of 2 iterations
@@ -120,13 +121,15 @@ def test_interrupt_inside_a_segment_falls_back_to_its_start_and_resume_is_exact(
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
-def test_longer_segments_count_each_envs_episodes_where_the_segment_ends(tmp_path):
-    # Two episodes per env between seeded resets: segments of 4 iterations, one warm-up each.
+def test_longer_segments_count_each_envs_episode_where_each_round_of_episodes_ends(tmp_path):
+    # Two episodes per env between seeded resets: segments of 4 iterations, one warm-up each, and
+    # every 2 iterations (a round) each env has completed one more whole episode.
     result = train(tiny_config(extra=[*HALF, "ppo.segment_episodes=2", "train.iterations=4"]), out=tmp_path / "run", tensorboard=False)
-    assert Trainer(tiny_config(extra=[*HALF, "ppo.segment_episodes=2"])).segment == 4
+    trainer = Trainer(tiny_config(extra=[*HALF, "ppo.segment_episodes=2"]))
+    assert (trainer.segment, trainer.round) == (4, 2)
     rows = read_metrics(result.run_dir / "metrics.csv")
-    assert [r["rollout/episodes"] for r in rows] == [0.0, 0.0, 0.0, 16.0]  # 8 envs, two whole episodes each
-    assert math.isfinite(rows[3]["rollout/reward_mean"])
+    assert [r["rollout/episodes"] for r in rows] == [0.0, 8.0, 0.0, 8.0]  # 8 envs, one whole episode each per round
+    assert math.isfinite(rows[1]["rollout/reward_mean"]) and math.isfinite(rows[3]["rollout/reward_mean"])
 
 
 def test_interrupt_inside_a_longer_segment_falls_back_to_its_start_and_resume_is_exact(tmp_path):

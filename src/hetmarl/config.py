@@ -146,6 +146,11 @@ class TrainConfig:
     """auto (cuda when present), cpu or cuda. Simulation and learning share the device."""
     threads: int = 1
     """torch CPU threads while collecting (1 is fastest: simulator steps are many small ops)."""
+    collect_workers: int = 1
+    """Processes that collect each iteration's batch, each simulating a share of the environments
+    (this one included; CPU only). A VMAS step costs about as much for 150 environments as for 300,
+    so two processes collect nearly twice as fast (README, Performance). Each share has its own
+    seed: a run's numbers depend on it, and a resume keeps it (collection.py)."""
     update_threads: int | None = None
     """torch CPU threads for the PPO update. None: every usable core, recorded in config.yaml when a
     run starts (it changes summation order, so a resume keeps it). Sweeps use 1 per run: two
@@ -239,6 +244,7 @@ class Config:
         _non_negative_int("train.seed", t.seed)
         _positive_int("train.threads", t.threads)
         _positive_int("train.update_threads", t.update_threads, allow_none=True)
+        _positive_int("train.collect_workers", t.collect_workers)
         _positive_int("train.checkpoint_every", t.checkpoint_every)
         _positive_int("train.keep_checkpoints", t.keep_checkpoints)
         _non_negative("train.checkpoint_seconds", t.checkpoint_seconds)

@@ -28,6 +28,7 @@ import torch
 import yaml
 
 from hetmarl.checkpoint import FORMAT_VERSION, CheckpointDir, atomic_write_text, load_checkpoint
+from hetmarl.collection import Collector, num_envs_for, plan_shares, rollout_steps
 from hetmarl.config import Config, TrainConfig
 from hetmarl.curriculum import Callback, build_curriculum
 from hetmarl.envs import EnvSignature, TeamEnv
@@ -35,7 +36,7 @@ from hetmarl.errors import HetmarlError
 from hetmarl.logger import MetricsLogger
 from hetmarl.models import build_model
 from hetmarl.models.diversity import snd, spread_sample
-from hetmarl.ppo import Carry, EpisodeStats, NonFiniteError, collect_segment, make_batch, staggered_start, update
+from hetmarl.ppo import EpisodeStats, NonFiniteError, make_batch, update
 from hetmarl.ppo.update import kl_coefficients, make_loss_fn
 from hetmarl.presets import check_config
 from hetmarl.rundir import read_config
@@ -75,16 +76,6 @@ def iteration_seed(seed: int, iteration: int) -> int:
     return (seed * 1_000_003 + iteration) % (2**31 - 1)
 
 
-def rollout_steps(cfg: Config) -> int:
-    """Steps per environment per iteration: ``ppo.rollout_steps``, or one whole episode."""
-    return cfg.ppo.rollout_steps or cfg.env.episode_steps
-
-
-def num_envs_for(cfg: Config) -> int:
-    """Environments that fill a batch: ceil(batch_size / steps per iteration)."""
-    return max(1, math.ceil(cfg.ppo.batch_size / rollout_steps(cfg)))
-
-
 def default_run_dir(cfg: Config) -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     return Path("runs") / f"{cfg.env.scenario}-{cfg.model.name}-s{cfg.train.seed}-{stamp}"
@@ -95,7 +86,8 @@ class Trainer:
         self.cfg = cfg
         self.device = resolve_device(cfg.train.device)
         self.update_threads = cfg.train.update_threads or usable_cores()
-        self.env = TeamEnv(cfg.env, num_envs_for(cfg), self.device, seed=cfg.train.seed)
+        shares = plan_shares(num_envs_for(cfg), cfg.train.collect_workers, self.device)
+        self.env = TeamEnv(cfg.env, shares[0], self.device, seed=cfg.train.seed)  # this process's share
         torch.manual_seed(cfg.train.seed)
         self.model = build_model(cfg.model, self.env).to(self.device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.ppo.lr)
@@ -114,8 +106,14 @@ class Trainer:
         # Episodes go on across the iterations of a segment; each segment starts from a seeded
         # reset, so a checkpoint taken where one ends resumes exactly (rollout.py).
         self.segment = cfg.ppo.segment_episodes * cfg.env.episode_steps // rollout_steps(cfg)
-        self.carry: Carry | None = None
-        self.segment_episodes: list[EpisodeStats] = []
+        # A round: the iterations in which every env completes one episode (a segment has K of them).
+        self.round = cfg.env.episode_steps // rollout_steps(cfg)
+        self.round_episodes: list[EpisodeStats] = []
+        self.collector = Collector(cfg, self.env, shares)  # last: it starts the worker processes, if any
+
+    def close(self) -> None:
+        """Stop the collection workers (``train()`` does; a bare Trainer's end with the interpreter)."""
+        self.collector.close()
 
     @property
     def at_segment_end(self) -> bool:
@@ -165,10 +163,9 @@ class Trainer:
         continues = (self.iteration + 1) % self.segment != 0
         with torch_threads(cfg.train.threads):
             steps, limit = rollout_steps(cfg), cfg.env.episode_steps
-            carry = self.carry
-            if self.at_segment_end and self.segment > 1:  # from the seeded reset, episodes spread over the segment
-                carry = staggered_start(self.env, self.model, steps, limit // steps, self.sampler)
-            rollout, episodes, self.carry = collect_segment(self.env, self.model, steps, self.sampler, False, carry, limit, continues)
+            # From a segment's seeded reset, its episodes are first spread over its rollouts.
+            stagger = limit // steps if self.at_segment_end and self.segment > 1 else 0
+            rollout, episodes = self.collector.collect(self.model, seed, self.sampler, steps, limit, continues, stagger)
         t1 = time.perf_counter()
         hetero = self.measure_diversity(rollout.obs) if cfg.train.snd_every else {}
         t_update = time.perf_counter()
@@ -183,7 +180,7 @@ class Trainer:
         self.iteration += 1
         self.frames += rollout.frames
         self.elapsed += t2 - t0
-        self.segment_episodes.append(episodes)
+        self.round_episodes.append(episodes)
         metrics = {**self.episode_metrics(), **{f"train/{k}": v for k, v in stats.items()}}
         metrics |= {
             "time/frames": float(self.frames),
@@ -200,14 +197,14 @@ class Trainer:
         return metrics
 
     def episode_metrics(self) -> dict[str, float]:
-        """``rollout/*`` over the episodes that ended in this segment, where it ends; NaN inside it, as
+        """``rollout/*`` over the episodes that ended in this round, where it ends; NaN inside it, as
         the episodes that end early are the quick ones (on give_way the successes)."""
-        if not self.at_segment_end:
+        if self.iteration % self.round:
             spec = self.env.spec
             nan = {"rollout/reward_mean": math.nan, "rollout/reward_std": math.nan, "rollout/success": math.nan, "rollout/episodes": 0.0}
             return nan | {f"rollout/{k}": math.nan for k in (*spec.episode_metrics, *spec.success_metrics)}
-        episodes = EpisodeStats.concat(self.segment_episodes)
-        self.segment_episodes = []
+        episodes = EpisodeStats.concat(self.round_episodes)
+        self.round_episodes = []
         returns = episodes.returns.mean(-1)  # per-agent return, averaged over agents
         return {
             "rollout/reward_mean": float(returns.mean()) if len(returns) else math.nan,
@@ -277,17 +274,20 @@ def train(
 
     with torch_threads(cfg.train.threads):
         trainer = Trainer(cfg, callbacks)  # builds env + model: bad input fails here, before any file
-        if state is not None:
-            trainer.load_state_dict(state)
-            CheckpointDir(run_dir, cfg.train.keep_checkpoints).drop_after(trainer.iteration)
-        elif resume is not None:
-            _clear_outputs(run_dir)
-        else:
-            if run_dir.exists():
-                shutil.rmtree(run_dir)
-            run_dir.mkdir(parents=True)
-        atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-        return _loop(trainer, run_dir, resumed=state is not None, progress=progress, tensorboard=tensorboard)
+        try:
+            if state is not None:
+                trainer.load_state_dict(state)
+                CheckpointDir(run_dir, cfg.train.keep_checkpoints).drop_after(trainer.iteration)
+            elif resume is not None:
+                _clear_outputs(run_dir)
+            else:
+                if run_dir.exists():
+                    shutil.rmtree(run_dir)
+                run_dir.mkdir(parents=True)
+            atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+            return _loop(trainer, run_dir, resumed=state is not None, progress=progress, tensorboard=tensorboard)
+        finally:
+            trainer.close()
 
 
 def _resume_point(run_dir: Path) -> tuple[Config, dict | None]:

@@ -45,8 +45,8 @@ def _train(args) -> int:
 
 
 def _summary(result) -> str:
-    """The run's last figures. With ``ppo.rollout_steps`` episode metrics exist only where a segment
-    ends, so a run stopped inside one reports the last segment end's, and says which."""
+    """The run's last figures. With ``ppo.rollout_steps`` episode metrics exist only where a round of
+    episodes ends, so a run stopped inside one reports the last round's, and says where it ended."""
     from hetmarl.rundir import RunDir
 
     m, where = result.metrics, ""
@@ -54,7 +54,7 @@ def _summary(result) -> str:
         ended = [row for row in RunDir(result.run_dir).metrics() if not math.isnan(row["rollout/reward_mean"])]
         if not ended:
             return f"iterations {result.iterations}  frames {result.frames}  no episode has ended yet  wall {m['time/elapsed_s']:.0f} s"
-        where = f" (segment end at iteration {ended[-1]['iteration']:.0f})"
+        where = f" (episodes ending at iteration {ended[-1]['iteration']:.0f})"
         m = {**ended[-1], "time/elapsed_s": m["time/elapsed_s"]}
     success = "" if math.isnan(m["rollout/success"]) else f"  success {m['rollout/success']:.2f}"
     return (

@@ -144,6 +144,8 @@ class TeamEnv:
         self.vel_slice = slice(*(cfg.vel_slice or self.spec.vel_slice))
         self._check_layout()
         self.noise_gen = torch.Generator(device=self.device)
+        self.scenario_overrides: dict[str, object] = {}
+        """Scenario parameters set since construction (``set_scenario_param``), by name."""
         self.seed(seed)
 
     # ------------------------------------------------------------------ layout
@@ -332,6 +334,7 @@ class TeamEnv:
         if not hasattr(self.env.scenario, name):
             raise HetmarlError(f"scenario {self.cfg.scenario} has no parameter {name!r}")
         setattr(self.env.scenario, name, value)
+        self.scenario_overrides[name] = value  # what a collection worker's copy of the scenario must be told
 
     def scenario_param(self, name: str):
         return getattr(self.env.scenario, name)

@@ -1,0 +1,259 @@
+"""Collecting an iteration's batch, in this process or split over worker processes.
+
+A VMAS step at a few hundred environments is mostly Python and small-op overhead: on the
+development machine it takes about as long for 150 environments as for 300. So with
+``train.collect_workers`` = W > 1 the environments are cut into W shares; this process simulates
+the first, and W - 1 worker processes (one core each) the others, all at once. Each worker keeps
+its own TeamEnv and its own episodes in progress (the ``Carry`` of ``ppo.rollout_steps``), and
+receives the policy's weights every iteration, so every share acts with the policy being trained.
+The trainer concatenates the shares along the environment dimension and learns from them as
+from one batch.
+
+Exactness: share w is seeded from (iteration seed, w) every iteration, as the single-process
+batch is from the iteration seed (share 0 uses that very seed, so W = 1 is the collection it
+always was). A run is therefore deterministic for a given W, and a resume replays it exactly.
+W changes the numbers, as a different number of environments would; it is recorded in
+config.yaml with the rest of the run.
+
+Messages travel as ``torch.save`` bytes over a socket and are read back with ``weights_only``: no
+shared memory, nothing but tensors, numbers and strings. A worker ignores Ctrl-C (the trainer
+saves and stops it) and exits when the trainer closes it, or with it (daemon processes).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+from dataclasses import fields
+from multiprocessing.connection import Connection
+from pathlib import Path
+
+import torch
+
+from hetmarl.config import Config
+from hetmarl.config_text import config_from_dict
+from hetmarl.envs import TeamEnv
+from hetmarl.errors import HetmarlError
+from hetmarl.models import build_model
+from hetmarl.ppo import Carry, EpisodeStats, NonFiniteError, Rollout, collect_segment, staggered_start
+
+
+def rollout_steps(cfg: Config) -> int:
+    """Steps per environment per iteration: ``ppo.rollout_steps``, or one whole episode."""
+    return cfg.ppo.rollout_steps or cfg.env.episode_steps
+
+
+def num_envs_for(cfg: Config) -> int:
+    """Environments that fill a batch (all shares together): ceil(batch_size / steps per iteration)."""
+    return max(1, math.ceil(cfg.ppo.batch_size / rollout_steps(cfg)))
+
+
+def share_sizes(num_envs: int, workers: int) -> list[int]:
+    """Environments per process: as even as possible, the larger shares first."""
+    base, extra = divmod(num_envs, workers)
+    return [base + (w < extra) for w in range(workers)]
+
+
+def share_seed(seed: int, share: int) -> int:
+    """The seed of share ``share`` in an iteration seeded ``seed``: the seed itself for share 0,
+    else a number far from every iteration's seed (a multiplicative hash of the pair)."""
+    if share == 0:
+        return seed
+    return (seed * 1_000_003 + share * 2_654_435_761) % (2**31 - 1)
+
+
+def plan_shares(num_envs: int, workers: int, device: torch.device) -> list[int]:
+    """Each collecting process's number of environments, or one error line saying why W cannot be."""
+    if workers > 1 and device.type != "cpu":
+        raise HetmarlError(
+            f"train.collect_workers={workers} splits the simulation over CPU processes, but the run is on {device.type}, "
+            "where one process simulates every environment: use train.collect_workers=1 or train.device=cpu"
+        )
+    if workers > num_envs:
+        raise HetmarlError(f"train.collect_workers={workers} is more processes than the batch's {num_envs} environments")
+    return share_sizes(num_envs, workers)
+
+
+def collect_share(
+    env: TeamEnv,
+    model: torch.nn.Module,
+    sampler: torch.Generator,
+    carry: Carry | None,
+    steps: int,
+    limit: int,
+    continues: bool,
+    stagger: int,
+) -> tuple[Rollout, EpisodeStats, Carry | None]:
+    """One share's rollout: from ``carry``, or (``stagger`` > 1) from a staggered start whose
+    episodes spread over ``stagger`` rollouts, or from a reset."""
+    if stagger > 1:
+        carry = staggered_start(env, model, steps, stagger, sampler)
+    return collect_segment(env, model, steps, sampler, False, carry, limit, continues)
+
+
+class Collector:
+    """The batch of each iteration, from ``env`` (this process's share) and the workers' shares.
+
+    ``sizes``: the environments of each collecting process, this one's first (``plan_shares``);
+    with one share no process is started and a collection is exactly ``collect_share`` on ``env``."""
+
+    def __init__(self, cfg: Config, env: TeamEnv, sizes: list[int]):
+        self.env, self.sizes = env, sizes
+        self.carry: Carry | None = None
+        self._workers: list[_Worker] = []
+        if len(sizes) > 1:
+            self._workers = [_Worker(cfg, n, share_seed(cfg.train.seed, w)) for w, n in enumerate(sizes) if w > 0]
+            try:
+                for worker in self._workers:
+                    worker.wait_ready()  # started together above, so their imports overlap
+            except BaseException:
+                self.close()
+                raise
+
+    def collect(
+        self, model: torch.nn.Module, seed: int, sampler: torch.Generator, steps: int, limit: int, continues: bool, stagger: int
+    ) -> tuple[Rollout, EpisodeStats]:
+        """Every share's rollout of this iteration (``seed`` already seeded ``env`` and ``sampler``),
+        concatenated in share order. The workers run while this process collects its own share."""
+        if self._workers:
+            state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+            for w, worker in enumerate(self._workers, start=1):
+                job = {"state": state, "seed": share_seed(seed, w), "overrides": dict(self.env.scenario_overrides)}
+                worker.send(job | {"steps": steps, "limit": limit, "continues": continues, "stagger": stagger})
+        try:
+            rollout, episodes, self.carry = collect_share(self.env, model, sampler, self.carry, steps, limit, continues, stagger)
+        finally:  # every worker's reply is read, even after an error here, so none is left for the next call
+            replies = [worker.reply() for worker in self._workers]
+        if not self._workers:
+            return rollout, episodes
+        for reply in replies:
+            _raise_error(reply)
+        parts = [(rollout, episodes)] + [_rollout_of(reply) for reply in replies]
+        joined = Rollout(**{f.name: torch.cat([getattr(r, f.name) for r, _ in parts], dim=1) for f in fields(Rollout)})
+        return joined, EpisodeStats.concat([e for _, e in parts])
+
+    def close(self) -> None:
+        for worker in self._workers:
+            worker.close()
+        self._workers = []
+
+
+# ---------------------------------------------------------------------- the worker processes
+def _pack(obj) -> bytes:
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    return buffer.getvalue()
+
+
+def _unpack(data: bytes):
+    return torch.load(io.BytesIO(data), weights_only=True)
+
+
+class _Worker:
+    """One worker process and the trainer's end of its socket.
+
+    The worker is a fresh interpreter running this module (``python -m hetmarl.collection FD``),
+    not a ``multiprocessing`` child: those re-run the user's main script on start-up, which fails
+    in any script that builds a Trainer without an ``if __name__ == "__main__"`` guard."""
+
+    def __init__(self, cfg: Config, num_envs: int, seed: int):
+        ours, theirs = socket.socketpair()
+        package_root = str(Path(__file__).resolve().parents[1])  # found by the worker as it is found here
+        env = os.environ | {"PYTHONPATH": os.pathsep.join(filter(None, [package_root, os.environ.get("PYTHONPATH")]))}
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "hetmarl.collection", str(theirs.fileno())], pass_fds=[theirs.fileno()], env=env, start_new_session=True
+        )
+        theirs.close()
+        self.conn = Connection(ours.detach())
+        self.send({"config": cfg.to_dict(), "num_envs": num_envs, "seed": seed})
+
+    def wait_ready(self) -> None:
+        _raise_error(self.reply())
+
+    def send(self, message: dict) -> None:
+        self.conn.send_bytes(_pack(message))
+
+    def reply(self) -> dict:
+        """The worker's answer to its last message; a worker that died answers with an error."""
+        try:
+            return _unpack(self.conn.recv_bytes())
+        except (EOFError, OSError):
+            code = self.process.poll()
+            message = f"a collection worker (pid {self.process.pid}) ended unexpectedly (exit code {code})"
+            return {"error": "HetmarlError", "message": message}
+
+    def close(self) -> None:
+        try:
+            self.send({"close": True})
+        except OSError:
+            pass  # it has already gone
+        # Closed before waiting: a worker still collecting (after Ctrl-C) then fails to send its
+        # reply and exits, instead of waiting for it to be read.
+        self.conn.close()
+        try:
+            self.process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+
+
+def _raise_error(reply: dict) -> None:
+    """A worker's error, raised here as the trainer's own (a NaN policy stays a NonFiniteError)."""
+    if "error" in reply:
+        kind = NonFiniteError if reply["error"] == "NonFiniteError" else HetmarlError
+        raise kind(reply["message"])
+
+
+def _rollout_of(reply: dict) -> tuple[Rollout, EpisodeStats]:
+    episodes = reply["episodes"]
+    return Rollout(**reply["rollout"]), EpisodeStats(episodes["returns"], episodes["success"], episodes["extras"])
+
+
+def _serve(conn: Connection) -> None:
+    """A worker's life: build its share's env and a model, then collect on request until closed."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the trainer's to handle
+    try:
+        setup = _unpack(conn.recv_bytes())
+        cfg = config_from_dict(setup["config"])
+        torch.set_num_threads(cfg.train.threads)
+        env = TeamEnv(cfg.env, setup["num_envs"], "cpu", seed=setup["seed"])
+        model = build_model(cfg.model, env).eval()
+    except Exception as err:  # e.g. a scenario that fails to build: the trainer reports it
+        conn.send_bytes(_pack({"error": type(err).__name__, "message": str(err)}))
+        return
+    conn.send_bytes(_pack({"ready": True}))
+    sampler, carry = torch.Generator(), None
+    while True:
+        try:
+            job = _unpack(conn.recv_bytes())
+        except (EOFError, OSError):  # the trainer has gone
+            return
+        if "close" in job:
+            return
+        try:
+            model.load_state_dict(job["state"])
+            env.seed(job["seed"])
+            sampler.manual_seed(job["seed"])
+            for name, value in job["overrides"].items():
+                env.set_scenario_param(name, value)
+            rollout, episodes, carry = collect_share(
+                env, model, sampler, carry, job["steps"], job["limit"], job["continues"], job["stagger"]
+            )
+        except Exception as err:
+            reply: dict[str, object] = {"error": type(err).__name__, "message": str(err)}
+        else:
+            stats = {"returns": episodes.returns, "success": episodes.success, "extras": episodes.extras}
+            reply = {"rollout": {f.name: getattr(rollout, f.name) for f in fields(Rollout)}, "episodes": stats}
+        try:
+            conn.send_bytes(_pack(reply))
+        except OSError:  # the trainer stopped while this share was being collected
+            return
+
+
+if __name__ == "__main__":  # a worker process (``_Worker``)
+    _serve(Connection(int(sys.argv[1])))
