@@ -83,8 +83,9 @@ def test_a_run_with_two_collection_workers_resumes_exactly_and_leaves_no_process
     full = train(tiny_config(extra=cfg), out=tmp_path / "full", tensorboard=False, callbacks=[keep])
     assert keep.collector.sizes == [envs // 2, envs // 2] and len(keep.processes) == 1
     assert all(p.poll() is not None for p in keep.processes)  # the worker has exited
-    with pytest.raises(TrainingInterrupted):
+    with pytest.raises(TrainingInterrupted) as stop:  # with segments, inside one: the resume replays it
         train(tiny_config(extra=cfg), out=tmp_path / "cut", tensorboard=False, callbacks=[InterruptAt(3)])
+    assert stop.value.iteration == 3
     train(resume=tmp_path / "cut", tensorboard=False)
     rows = read_metrics(full.run_dir / "metrics.csv")
     assert comparable(rows) == comparable(read_metrics(tmp_path / "cut" / "metrics.csv"))

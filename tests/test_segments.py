@@ -15,7 +15,7 @@ from hetmarl.logger import read_metrics
 from hetmarl.models import build_model
 from hetmarl.ppo import Carry, collect, collect_segment, staggered_start
 from hetmarl.presets import resolve_config
-from hetmarl.train import Trainer, TrainingInterrupted, train
+from hetmarl.train import Trainer, TrainingInterrupted, iteration_seed, train
 from test_checkpoint import InterruptAt, comparable  # read_metrics gives one NaN object, so rows compare equal
 
 HALF = ["ppo.rollout_steps=100"]  # het_mass episodes are 200 steps: segments of 2 iterations
@@ -99,26 +99,42 @@ def test_episode_metrics_are_logged_over_the_whole_segment_where_it_ends(tmp_pat
     assert [r["time/frames"] for r in rows] == [800.0, 1600.0, 2400.0, 3200.0]
 
 
-def test_checkpoints_for_resuming_are_written_only_where_segments_end(tmp_path):
-    train(tiny_config(extra=[*HALF, "train.iterations=5", "train.checkpoint_every=1"]), out=tmp_path / "run", tensorboard=False)
-    kept = CheckpointDir(tmp_path / "run", 10)
-    iterations = sorted(load_checkpoint(p)["iteration"] for p in (tmp_path / "run" / "checkpoints").glob("iter_*.pt"))
-    assert iterations == [2, 4, 5][-len(iterations) :] and 5 in iterations  # 5: the end of training
-    assert kept.latest() is not None
+def test_checkpoints_inside_a_segment_hold_its_collections_so_far_and_at_its_end_none(tmp_path):
+    train(tiny_config(extra=[*HALF, "train.iterations=5", "train.checkpoint_every=1", "train.keep_checkpoints=5"]), out=tmp_path / "run")
+    states = {s["iteration"]: s for s in map(load_checkpoint, (tmp_path / "run" / "checkpoints").glob("iter_*.pt"))}
+    assert sorted(states) == [1, 2, 3, 4, 5]  # every iteration is a resume point
+    # Segments of 2 iterations: after iteration 1 or 3 one collection is in progress, after 2 or 4 none.
+    assert [len(states[i]["collection_since_reset"]) for i in sorted(states)] == [1, 0, 1, 0, 1]
+    record = states[3]["collection_since_reset"][0]
+    assert record["seed"] == iteration_seed(0, 2) and record["shape"] == [100, 200, 2]  # iteration 3 collected from a staggered start
 
 
-def test_interrupt_inside_a_segment_falls_back_to_its_start_and_resume_is_exact(tmp_path):
+def test_interrupt_inside_a_segment_saves_the_last_iteration_and_resume_replays_the_segment_exactly(tmp_path):
     cfg = [*HALF, "train.iterations=4", "train.checkpoint_every=10"]
     full = train(tiny_config(extra=cfg), out=tmp_path / "full", tensorboard=False)
     with pytest.raises(TrainingInterrupted) as stop:
         train(tiny_config(extra=cfg), out=tmp_path / "cut", tensorboard=False, callbacks=[InterruptAt(3)])
-    assert stop.value.iteration == 2  # iteration 3 was done, but it is inside the second segment
-    assert load_checkpoint(CheckpointDir(tmp_path / "cut", 3).latest())["iteration"] == 2
+    assert stop.value.iteration == 3  # iteration 3 is inside the second segment, and is kept
+    assert load_checkpoint(CheckpointDir(tmp_path / "cut", 3).latest())["iteration"] == 3
     train(resume=tmp_path / "cut", tensorboard=False)
     assert comparable(read_metrics(full.run_dir / "metrics.csv")) == comparable(read_metrics(tmp_path / "cut" / "metrics.csv"))
     a = load_checkpoint(CheckpointDir(full.run_dir, 3).latest())["model"]
     b = load_checkpoint(CheckpointDir(tmp_path / "cut", 3).latest())["model"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_resume_inside_a_segment_without_its_replay_would_not_be_exact(tmp_path):
+    # What the replay is for: the same checkpoint with its record of the segment dropped resumes
+    # from a reset, and the run then learns from other episodes.
+    cfg = [*HALF, "train.iterations=4", "train.checkpoint_every=1"]
+    full = train(tiny_config(extra=cfg), out=tmp_path / "full", tensorboard=False)
+    state = load_checkpoint(tmp_path / "full" / "checkpoints" / "iter_000003.pt")
+    expected = read_metrics(full.run_dir / "metrics.csv")[3]
+    for drop, same in ((False, True), (True, False)):
+        trainer = Trainer(tiny_config(extra=cfg))
+        trainer.load_state_dict(state | ({"collection_since_reset": []} if drop else {}))
+        got = trainer.run_iteration()
+        assert (got["train/policy_loss"] == expected["train/policy_loss"]) is same
 
 
 def test_longer_segments_count_each_envs_episode_where_each_round_of_episodes_ends(tmp_path):
@@ -132,12 +148,12 @@ def test_longer_segments_count_each_envs_episode_where_each_round_of_episodes_en
     assert math.isfinite(rows[1]["rollout/reward_mean"]) and math.isfinite(rows[3]["rollout/reward_mean"])
 
 
-def test_interrupt_inside_a_longer_segment_falls_back_to_its_start_and_resume_is_exact(tmp_path):
+def test_interrupt_inside_a_longer_segment_saves_the_last_iteration_and_resume_is_exact(tmp_path):
     cfg = [*HALF, "ppo.segment_episodes=2", "train.iterations=8", "train.checkpoint_every=1"]
     full = train(tiny_config(extra=cfg), out=tmp_path / "full", tensorboard=False)
     with pytest.raises(TrainingInterrupted) as stop:
-        train(tiny_config(extra=cfg), out=tmp_path / "cut", tensorboard=False, callbacks=[InterruptAt(6)])
-    assert stop.value.iteration == 4  # iterations 5 and 6 were done, inside the second segment
+        train(tiny_config(extra=cfg), out=tmp_path / "cut", tensorboard=False, callbacks=[InterruptAt(7)])
+    assert stop.value.iteration == 7  # three collections into the second segment of 4
     train(resume=tmp_path / "cut", tensorboard=False)
     assert comparable(read_metrics(full.run_dir / "metrics.csv")) == comparable(read_metrics(tmp_path / "cut" / "metrics.csv"))
 

@@ -15,13 +15,21 @@ always was). A run is therefore deterministic for a given W, and a resume replay
 W changes the numbers, as a different number of environments would; it is recorded in
 config.yaml with the rest of the run.
 
+Resuming inside a segment (``ppo.rollout_steps``): for each collection since the segment's seeded
+reset the collector keeps the seed, the policy's weights and the scenario parameters it ran with
+(``since_reset``, saved in every checkpoint). A resume collects those again (``replay``),
+discarding the data, and every share's episodes stand exactly where they stood. So every
+iteration is a resume point; resuming costs one collection per iteration replayed.
+
 Messages travel as ``torch.save`` bytes over a socket and are read back with ``weights_only``: no
 shared memory, nothing but tensors, numbers and strings. A worker ignores Ctrl-C (the trainer
-saves and stops it) and exits when the trainer closes it, or with it (daemon processes).
+saves and stops it) and exits when the trainer closes it, or when the trainer's end of the socket
+closes because the trainer has gone.
 """
 
 from __future__ import annotations
 
+import copy
 import io
 import math
 import os
@@ -105,6 +113,9 @@ class Collector:
     def __init__(self, cfg: Config, env: TeamEnv, sizes: list[int]):
         self.env, self.sizes = env, sizes
         self.carry: Carry | None = None
+        self.since_reset: list[dict] = []
+        """What each collection since the segment's seeded reset was made with (its seed, the policy's
+        weights, the scenario's parameters, its shape): enough to collect it again (``replay``)."""
         self._workers: list[_Worker] = []
         if len(sizes) > 1:
             self._workers = [_Worker(cfg, n, share_seed(cfg.train.seed, w)) for w, n in enumerate(sizes) if w > 0]
@@ -120,15 +131,21 @@ class Collector:
     ) -> tuple[Rollout, EpisodeStats]:
         """Every share's rollout of this iteration (``seed`` already seeded ``env`` and ``sampler``),
         concatenated in share order. The workers run while this process collects its own share."""
+        weights = _weights(model) if self._workers or continues else {}
         if self._workers:
-            state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
             for w, worker in enumerate(self._workers, start=1):
-                job = {"state": state, "seed": share_seed(seed, w), "overrides": dict(self.env.scenario_overrides)}
+                job = {"state": weights, "seed": share_seed(seed, w), "overrides": dict(self.env.scenario_overrides)}
                 worker.send(job | {"steps": steps, "limit": limit, "continues": continues, "stagger": stagger})
         try:
             rollout, episodes, self.carry = collect_share(self.env, model, sampler, self.carry, steps, limit, continues, stagger)
         finally:  # every worker's reply is read, even after an error here, so none is left for the next call
             replies = [worker.reply() for worker in self._workers]
+        if continues:  # the episodes go on: a resume from here must first bring them back (``replay``)
+            self.since_reset.append(
+                {"seed": seed, "state": weights, "overrides": dict(self.env.scenario_overrides), "shape": [steps, limit, stagger]}
+            )
+        else:  # every episode ended: the next collection starts from a seeded reset
+            self.since_reset = []
         if not self._workers:
             return rollout, episodes
         for reply in replies:
@@ -137,10 +154,33 @@ class Collector:
         joined = Rollout(**{f.name: torch.cat([getattr(r, f.name) for r, _ in parts], dim=1) for f in fields(Rollout)})
         return joined, EpisodeStats.concat([e for _, e in parts])
 
+    def replay(self, since_reset: list[dict], model: torch.nn.Module) -> list[EpisodeStats]:
+        """Collect again, from the segment's seeded reset, what ``since_reset`` (a checkpoint's
+        ``Collector.since_reset``) records, so that every share's episodes stand where they stood when
+        it was saved; returns each collection's episodes. Seeds, weights and scenario parameters
+        are those recorded, so the simulation is the one that ran (a resume inside a segment)."""
+        policy = copy.deepcopy(model).eval()
+        sampler = torch.Generator(device=self.env.device)
+        self.carry, self.since_reset, found = None, [], []
+        for record in since_reset:
+            policy.load_state_dict(record["state"])
+            self.env.seed(record["seed"])
+            sampler.manual_seed(record["seed"])
+            for name, value in record["overrides"].items():
+                self.env.set_scenario_param(name, value)
+            steps, limit, stagger = record["shape"]
+            found.append(self.collect(policy, record["seed"], sampler, steps, limit, True, stagger)[1])
+        return found
+
     def close(self) -> None:
         for worker in self._workers:
             worker.close()
         self._workers = []
+
+
+def _weights(model: torch.nn.Module) -> dict[str, torch.Tensor]:
+    """A copy of the policy's weights as they are now, on the CPU (sent to workers, kept for replay)."""
+    return {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
 
 
 # ---------------------------------------------------------------------- the worker processes

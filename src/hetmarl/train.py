@@ -104,7 +104,7 @@ class Trainer:
             self.model.track_diversity(self.env.reset())
         self.best_reward = -math.inf
         # Episodes go on across the iterations of a segment; each segment starts from a seeded
-        # reset, so a checkpoint taken where one ends resumes exactly (rollout.py).
+        # reset, and a resume inside one replays it from there (collection.py).
         self.segment = cfg.ppo.segment_episodes * cfg.env.episode_steps // rollout_steps(cfg)
         # A round: the iterations in which every env completes one episode (a segment has K of them).
         self.round = cfg.env.episode_steps // rollout_steps(cfg)
@@ -117,7 +117,7 @@ class Trainer:
 
     @property
     def at_segment_end(self) -> bool:
-        """Whether the episodes of the iterations so far are complete: a checkpoint here resumes exactly."""
+        """Whether the episodes of the iterations so far are complete: the next collection starts from a seeded reset."""
         return self.iteration % self.segment == 0
 
     # ------------------------------------------------------------------ state
@@ -134,6 +134,7 @@ class Trainer:
             "callbacks": [cb.state_dict() for cb in self.callbacks],
             "signature": vars(self.env.signature),
             "config": self.cfg.to_dict(),
+            "collection_since_reset": self.collector.since_reset,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -147,6 +148,10 @@ class Trainer:
         self.best_reward = float(state["best_reward"])
         for cb, cb_state in zip(self.callbacks, state.get("callbacks", [])):
             cb.load_state_dict(cb_state)
+        # Inside a segment, its collections so far run again to bring the episodes back to where they stood.
+        replayed = self.collector.replay(state.get("collection_since_reset", []), self.model)
+        in_round = self.iteration % self.round  # the iterations of the current round of episodes
+        self.round_episodes = replayed[len(replayed) - in_round :] if in_round else []
 
     # ------------------------------------------------------------------ one iteration
     def run_iteration(self) -> dict[str, float]:
@@ -323,12 +328,11 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
     resume_iteration = trainer.iteration if resumed else None
     logger = MetricsLogger(run_dir, resume_iteration, tensorboard=tensorboard, wandb=cfg.train.wandb, config=cfg.to_dict())
     bar = _progress_bar(cfg, trainer.iteration) if progress else None
-    # The state to fall back on after Ctrl-C or a NaN: the last completed iteration, or with
-    # ppo.rollout_steps the last one that ends a segment (resuming mid-segment would not be exact).
+    # The state to fall back on after Ctrl-C or a NaN: the last completed iteration (inside a
+    # segment of ppo.rollout_steps too: its resume replays the segment's collections so far).
     snapshot = copy.deepcopy(trainer.state_dict())
     metrics: dict[str, float] = {}
     last_save = time.monotonic()
-    save_pending = False  # a checkpoint fell due inside a segment: written where the segment ends
     previous_sigint = signal.getsignal(signal.SIGINT)
     if previous_sigint is None or previous_sigint is signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)  # e.g. started in the background
@@ -337,22 +341,18 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
             metrics = trainer.run_iteration()
             is_best = metrics["rollout/reward_mean"] > trainer.best_reward
             trainer.best_reward = max(trainer.best_reward, metrics["rollout/reward_mean"])  # (NaN: not best)
-            resumable = trainer.at_segment_end or trainer.iteration == cfg.train.iterations
             with sigint_deferred():  # a Ctrl-C here would leave a metrics row the fallback state lacks
                 logger.log(trainer.iteration, metrics)
-                state = copy.deepcopy(trainer.state_dict())
-                if resumable:
-                    snapshot = state
+                snapshot = copy.deepcopy(trainer.state_dict())
             # Saving reads the snapshot only, so when it happens cannot change what is learned.
-            save_pending = save_pending or _checkpoint_due(cfg.train, trainer.iteration, time.monotonic() - last_save)
-            if save_pending and resumable:
-                ckpts.save(state, is_best=is_best)
-                last_save, save_pending = time.monotonic(), False
+            if _checkpoint_due(cfg.train, trainer.iteration, time.monotonic() - last_save):
+                ckpts.save(snapshot, is_best=is_best)
+                last_save = time.monotonic()
             elif is_best:
-                ckpts.save_best(state)  # for evaluation only, so any iteration will do
+                ckpts.save_best(snapshot)
             if bar is not None:
                 bar.update(1)
-                if not math.isnan(metrics["rollout/reward_mean"]):  # inside a segment: keep its last end's
+                if not math.isnan(metrics["rollout/reward_mean"]):  # inside a round: keep the last round's
                     bar.set_postfix_str(_postfix(metrics), refresh=False)
     except KeyboardInterrupt:
         ckpts.save(snapshot, is_best=False)

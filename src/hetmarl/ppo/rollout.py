@@ -8,8 +8,9 @@ uninterrupted one exactly, without having to save the simulator's state.
 With ``ppo.rollout_steps`` (``collect_segment``) an episode spans several shorter rollouts: a
 rollout hands its episodes in progress to the next one (``Carry``), and each cut bootstraps from
 the value of the observation where the next rollout goes on. The trainer still starts from a
-seeded reset, once per *segment* of ``max_steps / rollout_steps`` rollouts, and checkpoints for
-resuming only there, so resume stays exact. From that reset, ``staggered_start`` runs the
+seeded reset, once per *segment* of ``max_steps / rollout_steps`` rollouts; a resume inside a
+segment collects its rollouts so far again from that reset (``hetmarl.collection``), so resume
+stays exact. From that reset, ``staggered_start`` runs the
 policy until the envs' episodes are spread over the segment's phases, so that each rollout, not
 only the segment, holds early and late steps of episodes, as a whole-episode batch does.
 """
