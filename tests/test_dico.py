@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-import hetmarl.train as train_module
+import hetmarl.collection as collection_module
 from conftest import tiny_config
 from hetmarl.analysis.snd import measure_snd, snd
 from hetmarl.config import ModelConfig
@@ -82,14 +82,14 @@ def trained_team(monkeypatch, target: float, iterations: int = 4):
     extra = [f"model.snd_target={target}", "model.snd_tau=0.1", "ppo.batch_size=1200", "ppo.minibatch_size=200", "ppo.epochs=8"]
     trainer = Trainer(tiny_config(model="dico", extra=extra))
     batches = []
-    real_collect = train_module.collect_segment
+    real_collect = collection_module.collect_segment
 
     def recording(*args, **kwargs):
         rollout, episodes, carry = real_collect(*args, **kwargs)
         batches.append(rollout.obs.flatten(0, 1))
         return rollout, episodes, carry
 
-    monkeypatch.setattr(train_module, "collect_segment", recording)
+    monkeypatch.setattr(collection_module, "collect_segment", recording)
     for _ in range(iterations):
         trainer.run_iteration()
     return trainer.model, batches[-1]
