@@ -148,9 +148,9 @@ class TrainConfig:
     """torch CPU threads while collecting (1 is fastest: simulator steps are many small ops)."""
     collect_workers: int = 1
     """Processes that collect each iteration's batch, each simulating a share of the environments
-    (this one included; CPU only). A VMAS step costs about as much for 150 environments as for 300,
-    so two processes collect nearly twice as fast (README, Performance). Each share has its own
-    seed: a run's numbers depend on it, and a resume keeps it (collection.py)."""
+    (this one included; CPU only). The gain grows with the environments per iteration: on 2 cores,
+    0.84-0.90 x a segment rollout's collection at 2, none for whole episodes (README, Performance).
+    Each share has its own seed: a run's numbers depend on it, and a resume keeps it (collection.py)."""
     update_threads: int | None = None
     """torch CPU threads for the PPO update. None: every usable core, recorded in config.yaml when a
     run starts (it changes summation order, so a resume keeps it). Sweeps use 1 per run: two
