@@ -96,8 +96,10 @@ def test_a_worker_that_dies_is_one_error_line():
     trainer = Trainer(tiny_config(extra=TWO))
     try:
         trainer.collector._workers[0].process.kill()
+        trainer.collector._workers[0].process.wait()  # dead before the job is sent, not after
         with pytest.raises(HetmarlError) as err:
             trainer.run_iteration()
     finally:
         trainer.close()
-    assert "collection worker" in str(err.value) and "ended unexpectedly" in str(err.value) and "\n" not in str(err.value)
+    message = str(err.value)
+    assert "collection worker" in message and "ended unexpectedly (exit code -9)" in message and "\n" not in message

@@ -218,22 +218,26 @@ class _Worker:
         _raise_error(self.reply())
 
     def send(self, message: dict) -> None:
-        self.conn.send_bytes(_pack(message))
+        """Send ``message``; a worker that has died is left to ``reply``, which reports it."""
+        try:
+            self.conn.send_bytes(_pack(message))
+        except OSError:
+            pass
 
     def reply(self) -> dict:
         """The worker's answer to its last message; a worker that died answers with an error."""
         try:
             return _unpack(self.conn.recv_bytes())
         except (EOFError, OSError):
-            code = self.process.poll()
+            try:
+                code: int | None = self.process.wait(timeout=5)  # its socket closed: it is exiting
+            except subprocess.TimeoutExpired:
+                code = None
             message = f"a collection worker (pid {self.process.pid}) ended unexpectedly (exit code {code})"
             return {"error": "HetmarlError", "message": message}
 
     def close(self) -> None:
-        try:
-            self.send({"close": True})
-        except OSError:
-            pass  # it has already gone
+        self.send({"close": True})
         # Closed before waiting: a worker still collecting (after Ctrl-C) then fails to send its
         # reply and exits, instead of waiting for it to be read.
         self.conn.close()
