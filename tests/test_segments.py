@@ -8,6 +8,7 @@ import torch
 from conftest import tiny_config
 from hetmarl.checkpoint import CheckpointDir, load_checkpoint
 from hetmarl.collection import num_envs_for
+from hetmarl.curriculum import Callback
 from hetmarl.envs import TeamEnv
 from hetmarl.envs.scripted import scripted_give_way
 from hetmarl.errors import HetmarlError
@@ -121,6 +122,32 @@ def test_interrupt_inside_a_segment_saves_the_last_iteration_and_resume_replays_
     a = load_checkpoint(CheckpointDir(full.run_dir, 3).latest())["model"]
     b = load_checkpoint(CheckpointDir(tmp_path / "cut", 3).latest())["model"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+class HeavyGreenFrom(Callback):
+    """A curriculum of one step: from ``iteration`` on, het_mass's green agent is ten times heavier."""
+
+    def __init__(self, iteration):
+        self.iteration = iteration
+
+    def on_iteration_start(self, trainer, iteration):
+        if iteration == self.iteration:
+            trainer.env.set_scenario_param("green_mass", 40.0)
+
+
+def test_a_resume_inside_a_segment_replays_the_scenario_parameters_set_in_it(tmp_path):
+    # The parameter is set where the second segment starts (iteration index 2) and the run stops
+    # after iteration 3, inside that segment: the resume must replay iteration 3's collection
+    # with the heavier agent, as the callback will not set it again.
+    cfg = [*HALF, "train.iterations=4", "train.checkpoint_every=10"]
+    full = train(tiny_config(extra=cfg), out=tmp_path / "full", tensorboard=False, callbacks=[HeavyGreenFrom(2)])
+    with pytest.raises(TrainingInterrupted):
+        train(tiny_config(extra=cfg), out=tmp_path / "cut", tensorboard=False, callbacks=[HeavyGreenFrom(2), InterruptAt(3)])
+    train(resume=tmp_path / "cut", tensorboard=False, callbacks=[HeavyGreenFrom(2)])
+    rows = comparable(read_metrics(full.run_dir / "metrics.csv"))
+    assert rows == comparable(read_metrics(tmp_path / "cut" / "metrics.csv"))
+    plain = comparable(read_metrics(train(tiny_config(extra=cfg), out=tmp_path / "plain", tensorboard=False).run_dir / "metrics.csv"))
+    assert plain[:2] == rows[:2] and plain[3] != rows[3]  # the parameter does change what is learned
 
 
 def test_a_resume_inside_a_segment_without_its_replay_would_not_be_exact(tmp_path):
