@@ -103,3 +103,15 @@ def test_a_worker_that_dies_is_one_error_line():
         trainer.close()
     message = str(err.value)
     assert "collection worker" in message and "ended unexpectedly (exit code -9)" in message and "\n" not in message
+
+
+def test_more_collection_workers_than_environments_is_one_line_and_nothing_written(tmp_path, capsys):
+    from hetmarl.cli import main
+
+    out = tmp_path / "run"
+    args = ["--set", "train.collect_workers=9", "--set", "ppo.batch_size=800"]  # het_mass: 4 environments
+    code = main(["train", "het_mass", "--out", str(out), "--no-progress", *args])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert "train.collect_workers=9" in err and "4 environments" in err
+    assert not out.exists()
