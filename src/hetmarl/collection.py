@@ -134,18 +134,16 @@ class Collector:
         """Every share's rollout of this iteration (``seed`` already seeded ``env`` and ``sampler``),
         concatenated in share order. The workers run while this process collects its own share."""
         weights = _weights(model) if self._workers or continues else {}
-        if self._workers:
-            for w, worker in enumerate(self._workers, start=1):
-                job = {"state": weights, "seed": share_seed(seed, w), "overrides": dict(self.env.scenario_overrides)}
-                worker.send(job | {"steps": steps, "limit": limit, "continues": continues, "stagger": stagger})
+        overrides = dict(self.env.scenario_overrides)
+        job = {"state": weights, "overrides": overrides, "steps": steps, "limit": limit, "continues": continues, "stagger": stagger}
+        for w, worker in enumerate(self._workers, start=1):
+            worker.send(job | {"seed": share_seed(seed, w)})
         try:
             rollout, episodes, self.carry = collect_share(self.env, model, sampler, self.carry, steps, limit, continues, stagger)
         finally:  # every worker's reply is read, even after an error here, so none is left for the next call
             replies = [worker.reply() for worker in self._workers]
         if continues:  # the episodes go on: a resume from here must first bring them back (``replay``)
-            self.since_reset.append(
-                {"seed": seed, "state": weights, "overrides": dict(self.env.scenario_overrides), "shape": [steps, limit, stagger]}
-            )
+            self.since_reset.append({"seed": seed, "state": weights, "overrides": overrides, "shape": [steps, limit, stagger]})
         else:  # every episode ended: the next collection starts from a seeded reset
             self.since_reset = []
         if not self._workers:
