@@ -4,7 +4,8 @@
                                      [--set key=value ...] [--compare key=value ...]
 
 Prints, at the paper preset's number of environments (60 000 steps / 500 = 120 envs):
-  - raw VMAS env-steps/s (random actions, no policy)
+  - raw VMAS env-steps/s (random actions, no policy), with the exact physics speed-ups that
+    every TeamEnv uses (envs/physics.py) and with VMAS's step unmodified, and their ratio
   - the trainer's collection frames/s (policy forward + sampling + storage) and its ratio to raw
   - wall time of one paper-preset iteration, split into collection and update, per model
 Medians over repeats; raw and collection are measured alternately in one process so that the
@@ -87,7 +88,15 @@ def main() -> None:
     cfg = resolve_config("give_way", "paper", overrides=extra)
     n_envs = num_envs_for(cfg)
     env = TeamEnv(cfg.env, n_envs, device=args.device)
+    unmodified = TeamEnv(cfg.env, n_envs, device=args.device, exact_speedups=False)
     print(f"give_way on {args.device}, {n_envs} envs ({cfg.ppo.batch_size} steps per iteration)")
+    fast, plain = [], []
+    for _ in range(args.repeats):  # alternating, so that the ratio is side by side
+        plain.append(raw_steps_per_s(unmodified, args.steps))
+        fast.append(raw_steps_per_s(env, args.steps))
+    f, p = statistics.median(fast), statistics.median(plain)
+    print(f"  raw VMAS, step unmodified {p:8.0f} steps/s | with the exact speed-ups {f:8.0f} steps/s", end="")
+    print(f" | time, sped up / unmodified {p / f:.2f}")
     for name in args.models:
         cfg.model.name = name
         model = build_model(cfg.model, env).to(env.device).eval()

@@ -21,6 +21,7 @@ from pathlib import Path
 import torch
 
 from hetmarl.config import EnvConfig
+from hetmarl.envs.physics import skip_fixed_entity_friction
 from hetmarl.envs.registry import SCENARIOS, spec_for
 from hetmarl.errors import HetmarlError
 
@@ -106,7 +107,11 @@ class TeamEnv:
     ``u_range``), rewards ``[E, A]``.
     """
 
-    def __init__(self, cfg: EnvConfig, num_envs: int, device: str | torch.device = "cpu", seed: int = 0):
+    def __init__(
+        self, cfg: EnvConfig, num_envs: int, device: str | torch.device = "cpu", seed: int = 0, exact_speedups: bool = True
+    ):
+        """``exact_speedups``: skip physics work that cannot change the result (``envs.physics``);
+        False runs VMAS's step untouched, for benchmarks and the tests that compare the two."""
         import vmas
 
         check_scenario(cfg.scenario, cfg.kwargs)
@@ -129,6 +134,8 @@ class TeamEnv:
                 terminated_truncated=True,
                 **cfg.kwargs,
             )
+        if exact_speedups:
+            skip_fixed_entity_friction(self.env.world)
         self.agents = self.env.agents
         self.n_agents = len(self.agents)
         self.obs_sizes = [int(self.env.observation_space[i].shape[0]) for i in range(self.n_agents)]
