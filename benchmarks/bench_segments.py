@@ -3,7 +3,7 @@ number of collecting processes (``train.collect_workers``).
 
     python benchmarks/bench_segments.py [--scenario give_way] [--preset fast] [--steps 500 100 50]
                                         [--workers 1 2] [--model hetgppo] [--repeats 2]
-                                        [--segment-episodes 1]
+                                        [--segment-episodes 1] [--physics exact unmodified]
 
 For each T the same number of frames (the preset's batch) is collected from ``batch / T``
 environments running T steps, as the trainer does with ``ppo.rollout_steps=T`` (T = the episode
@@ -12,7 +12,8 @@ splits it. Every (T, W) is measured in turn in one process, so the ratios are si
 Prints the median collection time and its ratio to the first setup, and for T shorter than an
 episode the warm-up that starts each segment staggered (``staggered_start``, once per
 ``segment_episodes * episode / T`` iterations) and the collection time per iteration with it
-amortised.
+amortised. ``--physics exact unmodified`` times each setup also with VMAS's step as VMAS ships
+it, without the exact speed-ups every TeamEnv applies (envs/physics.py; one process only).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, nargs="+", default=[1], help="collecting processes W to compare")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--segment-episodes", type=int, default=1, help="ppo.segment_episodes: episodes per warm-up")
+    ap.add_argument("--physics", nargs="+", choices=["exact", "unmodified"], default=["exact"], help="with or without envs/physics.py")
     args = ap.parse_args()
     torch.set_num_threads(1)
     cfg = resolve_config(args.scenario, args.preset, overrides=[f"model.name={args.model}"])
@@ -44,15 +46,20 @@ def main() -> None:
     print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, 1 thread per process")
     print(f"{args.scenario} ({args.preset} preset), {args.model}: {batch} frames per batch, episodes of {episode} steps")
     setups = {}
+    if "unmodified" in args.physics and args.workers != [1]:
+        ap.error("--physics unmodified times one process only: use --workers 1")
     for steps in args.steps:
         for workers in args.workers:
-            extra = [f"model.name={args.model}", f"train.collect_workers={workers}"]
-            if steps < episode:
-                extra.append(f"ppo.rollout_steps={steps}")
-            trainer = Trainer(resolve_config(args.scenario, args.preset, overrides=extra))
-            setups[steps, workers] = (trainer, [], [])
+            for physics in args.physics:
+                extra = [f"model.name={args.model}", f"train.collect_workers={workers}"]
+                if steps < episode:
+                    extra.append(f"ppo.rollout_steps={steps}")
+                trainer = Trainer(resolve_config(args.scenario, args.preset, overrides=extra))
+                if physics == "unmodified":  # drop the world's override: World.step calls VMAS's own method again
+                    vars(trainer.env.env.world).pop("_apply_friction_force")
+                setups[steps, workers, physics] = (trainer, [], [])
     for r in range(args.repeats):
-        for (steps, _), (trainer, times, warmups) in setups.items():  # in turn: every setup sees the same load
+        for (steps, _, _), (trainer, times, warmups) in setups.items():  # in turn: every setup sees the same load
             collector, model, segment = trainer.collector, trainer.model.eval(), steps < episode
             trainer.env.seed(r)
             sampler = torch.Generator().manual_seed(r)
@@ -67,11 +74,12 @@ def main() -> None:
             else:
                 times.append(first_rollout)
     first = statistics.median(next(iter(setups.values()))[1])
-    for (steps, workers), (trainer, times, warmups) in setups.items():
+    for (steps, workers, physics), (trainer, times, warmups) in setups.items():
         trainer.close()
         t = statistics.median(times)
         envs = sum(trainer.collector.sizes)
-        line = f"  T = {steps:4d}, W = {workers}: {envs:5d} envs, collection {t:6.2f} s, ratio {t / first:.2f}"
+        label = "" if args.physics == ["exact"] else f", {physics:10s}"
+        line = f"  T = {steps:4d}, W = {workers}{label}: {envs:5d} envs, collection {t:6.2f} s, ratio {t / first:.2f}"
         if steps < episode:
             w = statistics.median(warmups)
             per_iteration = t + w / (args.segment_episodes * episode // steps)

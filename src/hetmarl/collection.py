@@ -23,6 +23,13 @@ reset the collector keeps the seed, the policy's weights and the scenario parame
 discarding the data, and every share's episodes stand exactly where they stood. So every
 iteration is a resume point; resuming costs one collection per iteration replayed.
 
+Collecting ahead (``train.collect_ahead``): every share is a worker's, and the batch of iteration
+i + 1 is collected while iteration i's update runs, with the policy from before that update, so
+that the simulation and the update use the cores at once. PPO then learns from a batch one update
+older than the policy it updates; its ratio and KL are taken against the policy that collected,
+as always. A checkpoint also records the collection in flight (``pending``), and a resume starts
+it again, so the run stays exact.
+
 Messages travel as ``torch.save`` bytes over a socket and are read back with ``weights_only``: no
 shared memory, nothing but tensors, numbers and strings. A worker ignores Ctrl-C (the trainer
 saves and stops it) and exits when the trainer closes it, or when the trainer's end of the socket
@@ -63,6 +70,26 @@ def num_envs_for(cfg: Config) -> int:
     return max(1, math.ceil(cfg.ppo.batch_size / rollout_steps(cfg)))
 
 
+def iteration_shape(cfg: Config, iteration: int) -> tuple[int, int, bool, int]:
+    """(steps, time limit, continues, stagger) of iteration ``iteration``'s collection.
+
+    Episodes go on across the iterations of a segment (``ppo.segment_episodes`` episodes of
+    ``max_steps / rollout_steps`` iterations each); the last iteration of a segment ends them all,
+    and the first starts from a seeded reset, its episodes spread over the segment's rollouts."""
+    steps, limit = rollout_steps(cfg), cfg.env.episode_steps
+    segment = cfg.ppo.segment_episodes * limit // steps
+    stagger = limit // steps if iteration % segment == 0 and segment > 1 else 0
+    return steps, limit, (iteration + 1) % segment != 0, stagger
+
+
+def update_threads_for(cfg: Config, cores: int) -> int:
+    """``train.update_threads``, or the ``cores`` left to the update: all of them, or while workers
+    collect ahead during the update, all but theirs."""
+    if cfg.train.update_threads:
+        return cfg.train.update_threads
+    return max(1, cores - cfg.train.collect_workers) if cfg.train.collect_ahead else cores
+
+
 def share_sizes(num_envs: int, workers: int) -> list[int]:
     """Environments per process: as even as possible, the larger shares first."""
     base, extra = divmod(num_envs, workers)
@@ -77,8 +104,13 @@ def share_seed(seed: int, share: int) -> int:
     return (seed * 1_000_003 + share * 2_654_435_761) % (2**31 - 1)
 
 
-def plan_shares(num_envs: int, workers: int, device: torch.device) -> list[int]:
+def plan_shares(num_envs: int, workers: int, device: torch.device, ahead: bool = False) -> list[int]:
     """Each collecting process's number of environments, or one error line saying why W cannot be."""
+    if ahead and device.type != "cpu":
+        raise HetmarlError(
+            f"train.collect_ahead=true collects in CPU worker processes, but the run is on {device.type}: "
+            "use train.collect_ahead=false or train.device=cpu"
+        )
     if workers > 1 and device.type != "cpu":
         raise HetmarlError(
             f"train.collect_workers={workers} splits the simulation over CPU processes, but the run is on {device.type}, "
@@ -110,17 +142,23 @@ class Collector:
     """The batch of each iteration, from ``env`` (this process's share) and the workers' shares.
 
     ``sizes``: the environments of each collecting process, this one's first (``plan_shares``);
-    with one share no process is started and a collection is exactly ``collect_share`` on ``env``."""
+    with one share no process is started and a collection is exactly ``collect_share`` on ``env``.
+    ``ahead`` (``train.collect_ahead``): every share is a worker's, and each collection returns
+    while the next one is already running (``collect``'s ``then``)."""
 
-    def __init__(self, cfg: Config, env: TeamEnv, sizes: list[int]):
-        self.env, self.sizes = env, sizes
+    def __init__(self, cfg: Config, env: TeamEnv, sizes: list[int], ahead: bool = False):
+        self.env, self.sizes, self.ahead = env, sizes, ahead
         self.carry: Carry | None = None
         self.since_reset: list[dict] = []
         """What each collection since the segment's seeded reset was made with (its seed, the policy's
         weights, the scenario's parameters, its shape): enough to collect it again (``replay``)."""
+        self.pending: dict | None = None
+        """Collecting ahead: the collection in flight (recorded as ``since_reset``'s, plus whether its
+        episodes go on); it is in every checkpoint, and a resume starts it again."""
         self._workers: list[_Worker] = []
-        if len(sizes) > 1:
-            self._workers = [_Worker(cfg, n, share_seed(cfg.train.seed, w)) for w, n in enumerate(sizes) if w > 0]
+        remote = [w for w in range(len(sizes)) if ahead or w > 0]
+        if remote:
+            self._workers = [_Worker(cfg, sizes[w], share_seed(cfg.train.seed, w)) for w in remote]
             try:
                 for worker in self._workers:
                     worker.wait_ready()  # started together above, so their imports overlap
@@ -129,39 +167,70 @@ class Collector:
                 raise
 
     def collect(
-        self, model: torch.nn.Module, seed: int, sampler: torch.Generator, steps: int, limit: int, continues: bool, stagger: int
+        self,
+        model: torch.nn.Module,
+        seed: int,
+        sampler: torch.Generator,
+        steps: int,
+        limit: int,
+        continues: bool,
+        stagger: int,
+        then: tuple[int, int, int, bool, int] | None = None,
     ) -> tuple[Rollout, EpisodeStats]:
         """Every share's rollout of this iteration (``seed`` already seeded ``env`` and ``sampler``),
-        concatenated in share order. The workers run while this process collects its own share."""
-        weights = _weights(model) if self._workers or continues else {}
-        overrides = dict(self.env.scenario_overrides)
-        job = {"state": weights, "overrides": overrides, "steps": steps, "limit": limit, "continues": continues, "stagger": stagger}
+        concatenated in share order. The workers run while this process collects its own share.
+        Collecting ahead, it is the collection in flight (if none, it runs now), and ``then`` (the
+        next iteration's seed, steps, limit, continues, stagger) starts the next with ``model`` as it is."""
+        if self.ahead:
+            if self.pending is None:
+                self.start(_record(model, self.env, seed, steps, limit, continues, stagger))
+            batch = self.finish()
+            if then is not None:
+                self.start(_record(model, self.env, *then))
+            return batch
+        record = _record(model if self._workers or continues else None, self.env, seed, steps, limit, continues, stagger)
         for w, worker in enumerate(self._workers, start=1):
-            worker.send(job | {"seed": share_seed(seed, w)})
+            worker.send(_job(record, w))
         try:
             rollout, episodes, self.carry = collect_share(self.env, model, sampler, self.carry, steps, limit, continues, stagger)
         finally:  # every worker's reply is read, even after an error here, so none is left for the next call
             replies = [worker.reply() for worker in self._workers]
-        if continues:  # the episodes go on: a resume from here must first bring them back (``replay``)
-            self.since_reset.append({"seed": seed, "state": weights, "overrides": overrides, "shape": [steps, limit, stagger]})
-        else:  # every episode ended: the next collection starts from a seeded reset
-            self.since_reset = []
-        if not self._workers:
-            return rollout, episodes
+        self._remember(record)
         for reply in replies:
             _raise_error(reply)
-        parts = [(rollout, episodes)] + [_rollout_of(reply) for reply in replies]
-        joined = Rollout(**{f.name: torch.cat([getattr(r, f.name) for r, _ in parts], dim=1) for f in fields(Rollout)})
-        return joined, EpisodeStats.concat([e for _, e in parts])
+        return _joined([(rollout, episodes)] + [_rollout_of(reply) for reply in replies])
 
-    def replay(self, since_reset: list[dict], model: torch.nn.Module) -> list[EpisodeStats]:
+    def start(self, record: dict) -> None:
+        """Collecting ahead: send the collection ``record`` describes to every share's worker, and
+        return while they run (a resume passes the checkpoint's ``pending`` here)."""
+        for w, worker in enumerate(self._workers):
+            worker.send(_job(record, w))
+        self.pending = record
+
+    def finish(self) -> tuple[Rollout, EpisodeStats]:
+        """Collecting ahead: the batch of the collection in flight, once every worker has sent its share."""
+        record, self.pending = self.pending, None
+        replies = [worker.reply() for worker in self._workers]
+        for reply in replies:
+            _raise_error(reply)
+        self._remember(record)
+        return _joined([_rollout_of(reply) for reply in replies])
+
+    def _remember(self, record: dict | None) -> None:
+        if record is not None and record.pop("continues"):  # the episodes go on: a resume must first bring them back
+            self.since_reset.append(record)
+        else:  # every episode ended: the next collection starts from a seeded reset
+            self.since_reset = []
+
+    def replay(self, since_reset: list[dict], model: torch.nn.Module, pending: dict | None = None) -> list[EpisodeStats]:
         """Collect again, from the segment's seeded reset, what ``since_reset`` (a checkpoint's
         ``Collector.since_reset``) records, so that every share's episodes stand where they stood when
         it was saved; returns each collection's episodes. Seeds, weights and scenario parameters
-        are those recorded, so the simulation is the one that ran (a resume inside a segment)."""
+        are those recorded, so the simulation is the one that ran (a resume inside a segment).
+        ``pending``: the checkpoint's collection in flight (collecting ahead), started again after."""
         policy = copy.deepcopy(model).eval()
         sampler = torch.Generator(device=self.env.device)
-        self.carry, self.since_reset, found = None, [], []
+        self.carry, self.since_reset, self.pending, found = None, [], None, []
         for record in since_reset:
             policy.load_state_dict(record["state"])
             self.env.seed(record["seed"])
@@ -170,12 +239,37 @@ class Collector:
                 self.env.set_scenario_param(name, value)
             steps, limit, stagger = record["shape"]
             found.append(self.collect(policy, record["seed"], sampler, steps, limit, True, stagger)[1])
+        if pending is not None:
+            self.start(copy.deepcopy(pending))
         return found
 
     def close(self) -> None:
         for worker in self._workers:
             worker.close()
         self._workers = []
+
+
+def _record(model: torch.nn.Module | None, env: TeamEnv, seed: int, steps: int, limit: int, continues: bool, stagger: int) -> dict:
+    """A collection as a checkpoint keeps it: seed, the policy's weights (``model`` None: none
+    needed), the scenario's parameters, its shape, and whether its episodes go on."""
+    weights = {} if model is None else _weights(model)
+    overrides = dict(env.scenario_overrides)
+    return {"seed": seed, "state": weights, "overrides": overrides, "shape": [steps, limit, stagger], "continues": continues}
+
+
+def _job(record: dict, share: int) -> dict:
+    """The message that asks the worker of ``share`` for its part of the collection ``record``."""
+    steps, limit, stagger = record["shape"]
+    job = {"state": record["state"], "overrides": record["overrides"], "steps": steps, "limit": limit, "stagger": stagger}
+    return job | {"continues": record["continues"], "seed": share_seed(record["seed"], share)}
+
+
+def _joined(parts: list[tuple[Rollout, EpisodeStats]]) -> tuple[Rollout, EpisodeStats]:
+    """The shares' rollouts as one, along the environment dimension, in share order."""
+    if len(parts) == 1:
+        return parts[0]
+    joined = Rollout(**{f.name: torch.cat([getattr(r, f.name) for r, _ in parts], dim=1) for f in fields(Rollout)})
+    return joined, EpisodeStats.concat([e for _, e in parts])
 
 
 def _weights(model: torch.nn.Module) -> dict[str, torch.Tensor]:

@@ -151,6 +151,12 @@ class TrainConfig:
     (this one included; CPU only). The gain grows with the environments per iteration: on 2 cores,
     0.84-0.90 x a segment rollout's collection at 2, none for whole episodes (README, Performance).
     Each share has its own seed: a run's numbers depend on it, and a resume keeps it (collection.py)."""
+    collect_ahead: bool = False
+    """Collect the next iteration's batch in worker processes while this iteration's update runs,
+    with the policy from before that update, so collection and update use the cores at once (CPU
+    only; the update then gets the cores the workers leave). PPO learns from a batch one update
+    older than its policy, against the policy that collected it: a run's numbers change with it
+    (README, Performance, has the measured effect), and a resume keeps it exact (collection.py)."""
     update_threads: int | None = None
     """torch CPU threads for the PPO update. None: every usable core, recorded in config.yaml when a
     run starts (it changes summation order, so a resume keeps it). Sweeps use 1 per run: two
@@ -194,8 +200,9 @@ class Config:
         e, m, p, t = self.env, self.model, self.ppo, self.train
         check_choice("train.device", t.device, DEVICES)
         check_choice("train.precision", t.precision, PRECISIONS)
-        if not isinstance(t.compile, bool):
-            raise HetmarlError(f"train.compile must be true or false, got {t.compile!r}")
+        for key in ("compile", "collect_ahead"):
+            if not isinstance(getattr(t, key), bool):
+                raise HetmarlError(f"train.{key} must be true or false, got {getattr(t, key)!r}")
         if not isinstance(e.kwargs, dict):
             raise HetmarlError(f"env.kwargs must be a mapping, got {e.kwargs!r}")
         if "obs_noise" in e.kwargs:

@@ -6,7 +6,8 @@ The loop reads in the order it runs. Each iteration:
   2. let callbacks (curricula) adjust the scenario
   3. collect one batch of whole episodes with the current policy, or with ``ppo.rollout_steps``
      the next part of episodes that go on across iterations (and, every ``snd_every``
-     iterations, measure its SND on them)
+     iterations, measure its SND on them); with ``train.collect_ahead`` the batch was collected
+     during the last update, and the next one starts now (``collection.Collector``)
   4. per-agent GAE, then ``epochs`` passes of minibatch PPO; adapt the KL coefficient
   5. log metrics (CSV + TensorBoard), snapshot the state, write checkpoints when due
 
@@ -28,7 +29,7 @@ import torch
 import yaml
 
 from hetmarl.checkpoint import FORMAT_VERSION, CheckpointDir, atomic_write_text, load_checkpoint
-from hetmarl.collection import Collector, num_envs_for, plan_shares, rollout_steps
+from hetmarl.collection import Collector, iteration_shape, num_envs_for, plan_shares, rollout_steps, update_threads_for
 from hetmarl.config import Config, TrainConfig
 from hetmarl.curriculum import Callback, build_curriculum
 from hetmarl.envs import EnvSignature, TeamEnv
@@ -85,8 +86,8 @@ class Trainer:
     def __init__(self, cfg: Config, callbacks: list[Callback] | None = None):
         self.cfg = cfg
         self.device = resolve_device(cfg.train.device)
-        self.update_threads = cfg.train.update_threads or usable_cores()
-        shares = plan_shares(num_envs_for(cfg), cfg.train.collect_workers, self.device)
+        self.update_threads = update_threads_for(cfg, usable_cores())
+        shares = plan_shares(num_envs_for(cfg), cfg.train.collect_workers, self.device, cfg.train.collect_ahead)
         self.env = TeamEnv(cfg.env, shares[0], self.device, seed=cfg.train.seed)  # this process's share
         torch.manual_seed(cfg.train.seed)
         self.model = build_model(cfg.model, self.env).to(self.device)
@@ -109,7 +110,7 @@ class Trainer:
         # A round: the iterations in which every env completes one episode (a segment has K of them).
         self.round = cfg.env.episode_steps // rollout_steps(cfg)
         self.round_episodes: list[EpisodeStats] = []
-        self.collector = Collector(cfg, self.env, shares)  # last: it starts the worker processes, if any
+        self.collector = Collector(cfg, self.env, shares, cfg.train.collect_ahead)  # last: it starts the worker processes, if any
 
     def close(self) -> None:
         """Stop the collection workers (``train()`` does; a bare Trainer's end with the interpreter)."""
@@ -135,6 +136,7 @@ class Trainer:
             "signature": vars(self.env.signature),
             "config": self.cfg.to_dict(),
             "collection_since_reset": self.collector.since_reset,
+            "collection_pending": self.collector.pending,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -149,7 +151,7 @@ class Trainer:
         for cb, cb_state in zip(self.callbacks, state.get("callbacks", [])):
             cb.load_state_dict(cb_state)
         # Inside a segment, its collections so far run again to bring the episodes back to where they stood.
-        replayed = self.collector.replay(state.get("collection_since_reset", []), self.model)
+        replayed = self.collector.replay(state.get("collection_since_reset", []), self.model, state.get("collection_pending"))
         in_round = self.iteration % self.round  # the iterations of the current round of episodes
         self.round_episodes = replayed[len(replayed) - in_round :] if in_round else []
 
@@ -165,12 +167,11 @@ class Trainer:
 
         t0 = time.perf_counter()
         self.model.eval()
-        continues = (self.iteration + 1) % self.segment != 0
         with torch_threads(cfg.train.threads):
-            steps, limit = rollout_steps(cfg), cfg.env.episode_steps
-            # From a segment's seeded reset, its episodes are first spread over its rollouts.
-            stagger = limit // steps if self.at_segment_end and self.segment > 1 else 0
-            rollout, episodes = self.collector.collect(self.model, seed, self.sampler, steps, limit, continues, stagger)
+            # Collecting ahead, the next iteration's collection starts here, before this update.
+            then = (iteration_seed(cfg.train.seed, self.iteration + 1), *iteration_shape(cfg, self.iteration + 1))
+            shape = iteration_shape(cfg, self.iteration)
+            rollout, episodes = self.collector.collect(self.model, seed, self.sampler, *shape, then=then)
         t1 = time.perf_counter()
         hetero = self.measure_diversity(rollout.obs) if cfg.train.snd_every else {}
         t_update = time.perf_counter()
@@ -272,7 +273,7 @@ def train(
         state = None
         cfg = copy.deepcopy(cfg)  # resolved fields below must not leak into the caller's object
         if cfg.train.update_threads is None:
-            cfg.train.update_threads = usable_cores()  # recorded, so a resume computes the same
+            cfg.train.update_threads = update_threads_for(cfg, usable_cores())  # recorded, so a resume computes the same
     if iterations is not None:
         cfg.train.iterations = iterations
         check_config(cfg)

@@ -107,9 +107,7 @@ class TeamEnv:
     ``u_range``), rewards ``[E, A]``.
     """
 
-    def __init__(
-        self, cfg: EnvConfig, num_envs: int, device: str | torch.device = "cpu", seed: int = 0, exact_speedups: bool = True
-    ):
+    def __init__(self, cfg: EnvConfig, num_envs: int, device: str | torch.device = "cpu", seed: int = 0, exact_speedups: bool = True):
         """``exact_speedups``: skip physics work that cannot change the result (``envs.physics``);
         False runs VMAS's step untouched, for benchmarks and the tests that compare the two."""
         import vmas

@@ -1,0 +1,91 @@
+"""``train.collect_ahead``: the next batch is collected by workers while the update runs."""
+
+import pytest
+import torch
+
+from conftest import tiny_config
+from hetmarl.checkpoint import CheckpointDir, load_checkpoint
+from hetmarl.collection import plan_shares, update_threads_for
+from hetmarl.errors import HetmarlError
+from hetmarl.logger import read_metrics
+from hetmarl.train import Trainer, TrainingInterrupted, iteration_seed, train
+from test_checkpoint import InterruptAt, comparable
+from test_collection import KeepWorkers
+
+AHEAD = ["train.collect_ahead=true"]
+SAME_UPDATE = ["train.update_threads=1"]  # both runs sum gradients in the same order
+HALF = ["ppo.rollout_steps=100"]  # het_mass episodes are 200 steps: segments of 2 iterations
+
+
+def train_rows(tmp_path, name, extra, **kwargs):
+    result = train(tiny_config(extra=[*SAME_UPDATE, *extra]), out=tmp_path / name, tensorboard=False, **kwargs)
+    return result, read_metrics(result.run_dir / "metrics.csv")
+
+
+def train_columns(row):
+    return {k: v for k, v in row.items() if k.startswith("train/")}
+
+
+def test_collecting_ahead_learns_its_first_batch_as_before_and_then_from_a_policy_one_update_older(tmp_path):
+    _, before = train_rows(tmp_path, "before", ["train.iterations=2"])
+    _, ahead = train_rows(tmp_path, "ahead", [*AHEAD, "train.iterations=2"])
+    # Iteration 0: both collect with the initial policy, the worker as this process would.
+    assert comparable(ahead)[0] == comparable(before)[0]
+    # Iteration 1: collected during iteration 0's update, with the policy from before it.
+    assert train_columns(ahead[1]) != train_columns(before[1])
+
+
+@pytest.mark.parametrize("extra", [[], HALF], ids=["whole-episodes", "segments"])
+def test_a_run_collecting_ahead_resumes_exactly_and_leaves_no_process_behind(tmp_path, extra):
+    cfg = [*AHEAD, *extra, "train.iterations=4", "train.checkpoint_every=10"]
+    keep = KeepWorkers()
+    full, rows = train_rows(tmp_path, "full", cfg, callbacks=[keep])
+    assert len(keep.processes) == 1 and all(p.poll() is not None for p in keep.processes)
+    with pytest.raises(TrainingInterrupted) as stop:  # while iteration 3's collection is in flight
+        train(tiny_config(extra=[*SAME_UPDATE, *cfg]), out=tmp_path / "cut", tensorboard=False, callbacks=[InterruptAt(3)])
+    assert stop.value.iteration == 3
+    saved = load_checkpoint(CheckpointDir(tmp_path / "cut", 3).latest())
+    assert saved["iteration"] == 3 and saved["collection_pending"]["seed"] == iteration_seed(0, 3)  # iteration 3's, in flight
+    train(resume=tmp_path / "cut", tensorboard=False)
+    assert comparable(rows) == comparable(read_metrics(tmp_path / "cut" / "metrics.csv"))
+    end = [load_checkpoint(CheckpointDir(d, 3).latest())["model"] for d in (full.run_dir, tmp_path / "cut")]
+    assert all(torch.equal(end[0][k], end[1][k]) for k in end[0])
+
+
+def test_a_resume_that_drops_the_collection_in_flight_is_no_longer_the_same_run(tmp_path):
+    """The exactness above rests on the checkpoint's record of the collection in flight: without
+    it, iteration 3 collects with the policy after iteration 2's update, not the one before."""
+    cfg = [*SAME_UPDATE, *AHEAD, "train.iterations=4", "train.checkpoint_every=1"]
+    full = train(tiny_config(extra=cfg), out=tmp_path / "full", tensorboard=False)
+    state = load_checkpoint(full.run_dir / "checkpoints" / "iter_000003.pt")
+    expected = read_metrics(full.run_dir / "metrics.csv")[3]
+    for drop, same in ((False, True), (True, False)):
+        trainer = Trainer(tiny_config(extra=cfg))
+        try:
+            trainer.load_state_dict(state | ({"collection_pending": None} if drop else {}))
+            got = trainer.run_iteration()
+        finally:
+            trainer.close()
+        assert (got["train/policy_loss"] == expected["train/policy_loss"]) is same
+
+
+def test_collecting_ahead_leaves_the_update_the_cores_the_workers_do_not_use():
+    def threads(extra, cores):
+        cfg = tiny_config(extra=extra)
+        cfg.train.update_threads = None  # as a run's config has it before train() records it
+        return update_threads_for(cfg, cores)
+
+    assert threads(AHEAD, cores=2) == 1
+    assert threads([*AHEAD, "train.collect_workers=2"], cores=2) == 1
+    assert threads([*AHEAD, "train.collect_workers=2"], cores=8) == 6
+    assert threads([], cores=2) == 2 and threads(["train.collect_workers=2"], cores=2) == 2
+    assert update_threads_for(tiny_config(extra=[*AHEAD, "train.update_threads=2"]), cores=2) == 2
+
+
+def test_collecting_ahead_needs_the_cpu_and_a_boolean():
+    with pytest.raises(HetmarlError) as err:
+        plan_shares(4, 1, torch.device("cuda"), ahead=True)
+    assert "train.collect_ahead=true" in str(err.value) and "train.device=cpu" in str(err.value) and "\n" not in str(err.value)
+    with pytest.raises(HetmarlError) as err:
+        tiny_config(extra=["train.collect_ahead=3"])
+    assert "train.collect_ahead must be true or false, got 3" in str(err.value)
