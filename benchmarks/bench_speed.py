@@ -76,6 +76,9 @@ def main() -> None:
     ap.add_argument("--update-only", action="store_true", help="time only the update, every variant on one shared paper batch")
     ap.add_argument("--profile", action="store_true", help="print a breakdown of one minibatch step of the update per variant")
     args = ap.parse_args()
+    if any(o.startswith("train.collect_ahead") for o in [*args.set, *sum(args.compare, [])]):
+        # Its worker keeps collecting between its iterations and would slow the variants it alternates with.
+        ap.error("train.collect_ahead cannot alternate with other trainers here: use benchmarks/bench_ahead.py")
     torch.set_num_threads(1)
     print(f"machine: {platform.processor() or platform.machine()}, {torch.get_num_threads()} torch thread(s), torch {torch.__version__}")
 

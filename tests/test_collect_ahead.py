@@ -1,13 +1,20 @@
 """``train.collect_ahead``: the next batch is collected by workers while the update runs."""
 
+import copy
+
 import pytest
 import torch
 
 from conftest import tiny_config
 from hetmarl.checkpoint import CheckpointDir, load_checkpoint
 from hetmarl.collection import plan_shares, update_threads_for
+from hetmarl.envs import TeamEnv
 from hetmarl.errors import HetmarlError
 from hetmarl.logger import read_metrics
+from hetmarl.models import build_model
+from hetmarl.ppo import collect, make_batch, proximal
+from hetmarl.ppo import distributions as D
+from hetmarl.ppo.update import ppo_loss
 from hetmarl.train import Trainer, TrainingInterrupted, iteration_seed, train
 from test_checkpoint import InterruptAt, comparable
 from test_collection import KeepWorkers
@@ -89,3 +96,31 @@ def test_collecting_ahead_needs_the_cpu_and_a_boolean():
     with pytest.raises(HetmarlError) as err:
         tiny_config(extra=["train.collect_ahead=3"])
     assert "train.collect_ahead must be true or false, got 3" in str(err.value)
+
+
+def test_a_batch_of_an_older_policy_is_clipped_against_the_current_one_and_weighted_by_the_collectors():
+    cfg = tiny_config(extra=["env.max_steps=50", "ppo.kl_coeff=0", "ppo.vf_coeff=0", "ppo.entropy_coeff=0"])
+    env = TeamEnv(cfg.env, 4, seed=0)
+    torch.manual_seed(0)
+    old = build_model(cfg.model, env).eval()
+    new = copy.deepcopy(old)
+    with torch.no_grad():  # one update's worth of change
+        for p in new.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    rollout, _ = collect(env, old, 50, torch.Generator().manual_seed(0))
+    batch = make_batch(rollout, cfg.ppo)
+    _, naive = ppo_loss(new, batch, cfg.ppo, 0.0)
+    fixed = proximal(batch, new)
+    loss, stats = ppo_loss(new, fixed, cfg.ppo, 0.0)
+    # Against the collector, the update would start with part of its clip used up; against the
+    # current policy nothing is clipped yet and the KL is zero.
+    assert naive["clip_frac"] > 0.05 and stats["clip_frac"] == 0 and stats["kl"] < 1e-6
+    mean, log_std, _ = new(batch.obs)
+    torch.testing.assert_close(fixed.weights, torch.exp(D.log_prob(batch.actions, mean, log_std) - batch.log_probs))
+    # Its gradient is the importance-sampled policy gradient for the collected data, unclipped.
+    reference = -(torch.exp(D.log_prob(batch.actions, mean, log_std) - batch.log_probs) * batch.advantages).mean()
+    got = torch.autograd.grad(loss, list(new.parameters()), allow_unused=True)
+    want = torch.autograd.grad(reference, list(new.parameters()), allow_unused=True)
+    for g, w in zip(got, want):
+        if w is not None:
+            torch.testing.assert_close(g, w, rtol=1e-4, atol=1e-6)

@@ -155,6 +155,7 @@ class Collector:
         self.pending: dict | None = None
         """Collecting ahead: the collection in flight (recorded as ``since_reset``'s, plus whether its
         episodes go on); it is in every checkpoint, and a resume starts it again."""
+        self.lagged = False  # the last batch was collected ahead, by the policy from before the last update
         self._workers: list[_Worker] = []
         remote = [w for w in range(len(sizes)) if ahead or w > 0]
         if remote:
@@ -182,7 +183,8 @@ class Collector:
         Collecting ahead, it is the collection in flight (if none, it runs now), and ``then`` (the
         next iteration's seed, steps, limit, continues, stagger) starts the next with ``model`` as it is."""
         if self.ahead:
-            if self.pending is None:
+            self.lagged = self.pending is not None  # started before the last update
+            if not self.lagged:
                 self.start(_record(model, self.env, seed, steps, limit, continues, stagger))
             batch = self.finish()
             if then is not None:

@@ -37,7 +37,7 @@ from hetmarl.errors import HetmarlError
 from hetmarl.logger import MetricsLogger
 from hetmarl.models import build_model
 from hetmarl.models.diversity import snd, spread_sample
-from hetmarl.ppo import EpisodeStats, NonFiniteError, make_batch, update
+from hetmarl.ppo import EpisodeStats, NonFiniteError, make_batch, proximal, update
 from hetmarl.ppo.update import kl_coefficients, make_loss_fn
 from hetmarl.presets import check_config
 from hetmarl.rundir import read_config
@@ -179,6 +179,8 @@ class Trainer:
         # Big minibatch matmuls use every core well; the simulator's small ops do not.
         with torch_threads(self.update_threads):
             batch = make_batch(rollout, cfg.ppo)
+            if self.collector.lagged:  # collected ahead, by the policy from before the last update
+                batch = proximal(batch, self.model)
             track = self.model.track_diversity  # dico's SND estimate follows every gradient step
             self.kl_coeff, stats = update(self.model, self.optimizer, batch, cfg.ppo, self.kl_coeff, self.shuffler, track, self.loss_fn)
         t2 = time.perf_counter()

@@ -3,7 +3,7 @@
 from hetmarl.errors import NonFiniteError
 from hetmarl.ppo.gae import gae
 from hetmarl.ppo.rollout import Carry, EpisodeStats, Rollout, collect, collect_segment, staggered_start
-from hetmarl.ppo.update import Batch, make_batch, update
+from hetmarl.ppo.update import Batch, make_batch, proximal, update
 
 __all__ = [
     "Batch",
@@ -15,6 +15,7 @@ __all__ = [
     "collect_segment",
     "gae",
     "make_batch",
+    "proximal",
     "staggered_start",
     "update",
 ]

@@ -42,12 +42,16 @@ class Batch:
     log_stds: torch.Tensor
     advantages: torch.Tensor
     returns: torch.Tensor
+    weights: torch.Tensor | None = None
+    """``[N, A]`` importance weights of a batch collected by an older policy (``proximal``); the
+    policy fields then hold the proximal policy's outputs. None: the batch is on-policy."""
 
     def __len__(self) -> int:
         return self.obs.shape[0]
 
     def take(self, idx: torch.Tensor) -> Batch:
-        return Batch(*(getattr(self, k)[idx] for k in self.__dataclass_fields__))
+        parts = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        return Batch(**{k: None if x is None else x[idx] for k, x in parts.items()})  # type: ignore[arg-type]
 
 
 def make_batch(rollout: Rollout, cfg: PPOConfig) -> Batch:
@@ -68,6 +72,27 @@ def make_batch(rollout: Rollout, cfg: PPOConfig) -> Batch:
     )
 
 
+@torch.no_grad()
+def proximal(batch: Batch, model: torch.nn.Module, chunk: int = 8192) -> Batch:
+    """The batch of an older policy (``train.collect_ahead``) made ready for ``model``'s update.
+
+    PPO's clip and KL bound how far an update moves from the policy it starts from. Measured
+    against the policy that collected, one update older, they would spend part of that bound on
+    the previous update's step (give_way, seed 0: the clipped fraction stayed at 8-13 % instead of
+    3-5 %, and the run sat at a return of 5.2 where the on-policy run solved the task). So, as in
+    the decoupled objective of Hilton et al. (2021), the clip and the KL are taken against the
+    current policy (the proximal one: its means, log-stds and log-probabilities replace the
+    collector's), and each sample's surrogate is weighted by pi_proximal / pi_collector, which
+    keeps the gradient an estimate for the collected data."""
+    model.eval()
+    outputs = [model(batch.obs[i : i + chunk]) for i in range(0, len(batch), chunk)]
+    model.train()
+    means, log_stds = (torch.cat([o[k] for o in outputs]) for k in (0, 1))
+    log_probs = D.log_prob(batch.actions, means, log_stds)
+    weights = torch.exp(log_probs - batch.log_probs)
+    return Batch(batch.obs, batch.actions, log_probs, means, log_stds, batch.advantages, batch.returns, weights)
+
+
 def ppo_loss(
     model: torch.nn.Module, mb: Batch, cfg: PPOConfig, kl_coeff: float | torch.Tensor, autocast: torch.dtype | None = None
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
@@ -83,6 +108,8 @@ def ppo_loss(
     log_prob = D.log_prob(mb.actions, mean, log_std)
     ratio = torch.exp(log_prob - mb.log_probs)
     surrogate = torch.min(ratio * mb.advantages, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * mb.advantages)
+    if mb.weights is not None:  # a batch of an older policy: see ``proximal``
+        surrogate = surrogate * mb.weights
     policy_loss = -surrogate.mean()
     kl_each = D.kl_divergence(mb.means, mb.log_stds, mean, log_std)  # [mb, A]
     kl = kl_each.mean()
