@@ -6,8 +6,9 @@
 For every scenario and number of environments, two TeamEnvs of the same seed: one as VMAS ships
 its step (``exact_speedups=False``), one as every TeamEnv of the trainer runs it. Random
 in-range actions; the two alternate, ``--repeats`` rounds of ``--steps`` steps each, so that the
-ratio is side by side. Prints the median milliseconds per step of each, their ratio, and how many
-of the world's entities can neither move nor rotate (the ones whose friction is skipped).
+ratio is side by side. Prints the median milliseconds per step of each, their ratio, how many of
+the world's entities can neither move nor rotate, and for how many of those VMAS computes a
+friction force (the work that is skipped: only worlds with friction have any).
 """
 
 from __future__ import annotations
@@ -46,7 +47,12 @@ def main() -> None:
         for n in args.envs:
             envs = {speedups: TeamEnv(cfg, n, seed=0, exact_speedups=speedups) for speedups in (False, True)}
             world = envs[True].env.world
-            fixed = sum(not (e.movable or e.rotatable) for e in world.entities)
+            fixed = [e for e in world.entities if not (e.movable or e.rotatable)]
+            # VMAS computes friction only where the world or the entity has some: that work is what is skipped.
+            rubbing = sum(
+                e.linear_friction is not None or e.angular_friction is not None or world._linear_friction > 0 or world._angular_friction > 0
+                for e in fixed
+            )
             times: dict[bool, list[float]] = {False: [], True: []}
             for r in range(args.repeats + 1):  # the first round warms up
                 for speedups, env in envs.items():
@@ -57,7 +63,7 @@ def main() -> None:
                         times[speedups].append(elapsed)
             plain, fast = statistics.median(times[False]), statistics.median(times[True])
             print(
-                f"  {name:20s} {n:5d} envs, {fixed:3d} of {len(world.entities):3d} entities fixed: "
+                f"  {name:20s} {n:5d} envs, {len(fixed):3d} of {len(world.entities):3d} entities fixed ({rubbing} with friction): "
                 f"unmodified {plain:6.2f} ms/step, exact speed-ups {fast:6.2f} ms/step, ratio {fast / plain:.2f}"
             )
 

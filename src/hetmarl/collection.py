@@ -25,10 +25,9 @@ iteration is a resume point; resuming costs one collection per iteration replaye
 
 Collecting ahead (``train.collect_ahead``): every share is a worker's, and the batch of iteration
 i + 1 is collected while iteration i's update runs, with the policy from before that update, so
-that the simulation and the update use the cores at once. PPO then learns from a batch one update
-older than the policy it updates; its ratio and KL are taken against the policy that collected,
-as always. A checkpoint also records the collection in flight (``pending``), and a resume starts
-it again, so the run stays exact.
+that the simulation and the update use the cores at once; the batch is one update older than the
+policy (``ppo.update.proximal`` corrects for that). A checkpoint also records the collection in
+flight (``pending``), and a resume starts it again, so the run stays exact.
 
 Messages travel as ``torch.save`` bytes over a socket and are read back with ``weights_only``: no
 shared memory, nothing but tensors, numbers and strings. A worker ignores Ctrl-C (the trainer

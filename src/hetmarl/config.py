@@ -154,9 +154,10 @@ class TrainConfig:
     collect_ahead: bool = False
     """Collect the next iteration's batch in worker processes while this iteration's update runs,
     with the policy from before that update, so collection and update use the cores at once (CPU
-    only; the update then gets the cores the workers leave). PPO learns from a batch one update
-    older than its policy, against the policy that collected it: a run's numbers change with it
-    (README, Performance, has the measured effect), and a resume keeps it exact (collection.py)."""
+    only; the update then gets the cores the workers leave). The batch is one update older than the
+    policy: its clip and KL are taken against the current policy, each sample weighted by
+    pi_current / pi_collector (``ppo.update.proximal``). A run's numbers change with it (README,
+    Performance, has the measured effect); a resume keeps it exact (collection.py)."""
     update_threads: int | None = None
     """torch CPU threads for the PPO update. None: every usable core, recorded in config.yaml when a
     run starts (it changes summation order, so a resume keeps it). Sweeps use 1 per run: two

@@ -116,11 +116,6 @@ class Trainer:
         """Stop the collection workers (``train()`` does; a bare Trainer's end with the interpreter)."""
         self.collector.close()
 
-    @property
-    def at_segment_end(self) -> bool:
-        """Whether the episodes of the iterations so far are complete: the next collection starts from a seeded reset."""
-        return self.iteration % self.segment == 0
-
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:
         return {

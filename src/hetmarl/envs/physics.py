@@ -4,8 +4,10 @@ VMAS 1.5.2's ``World.step`` computes a friction force for every entity in every 
 fixed walls and goal markers included. An entity that can neither move nor rotate never reads
 its force or torque (``_integrate_state`` integrates movable and rotatable entities only, and
 collision forces are added to a fixed entity's entries never), so that work changes nothing.
-On give_way (2 robots, 10 fixed entities, 5 substeps) it is about 30 % of a step
-(benchmarks/bench_segments.py and docs/performance.md have the figures).
+VMAS computes friction only in worlds (or for entities) that have some; of the built-in
+scenarios that is VMAS's give_way (world friction 0.1; 2 robots, 10 fixed entities, 5 substeps),
+where the skipped work is about a quarter of a step. The others compute none for their fixed
+entities, and their step is unchanged (benchmarks/bench_physics.py, docs/performance.md).
 
 ``skip_fixed_entity_friction`` overrides the friction method on one world instance, not on the
 VMAS class, so other users of VMAS in the same process see the simulator unchanged. Trajectories
