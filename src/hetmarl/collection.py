@@ -69,14 +69,17 @@ def num_envs_for(cfg: Config) -> int:
     return max(1, math.ceil(cfg.ppo.batch_size / rollout_steps(cfg)))
 
 
-def iteration_shape(cfg: Config, iteration: int) -> tuple[int, int, bool, int]:
-    """(steps, time limit, continues, stagger) of iteration ``iteration``'s collection.
+def segment_iterations(cfg: Config) -> int:
+    """Iterations between seeded resets: ``ppo.segment_episodes`` episodes of ``max_steps /
+    rollout_steps`` iterations each (1 with whole episodes)."""
+    return cfg.ppo.segment_episodes * cfg.env.episode_steps // rollout_steps(cfg)
 
-    Episodes go on across the iterations of a segment (``ppo.segment_episodes`` episodes of
-    ``max_steps / rollout_steps`` iterations each); the last iteration of a segment ends them all,
-    and the first starts from a seeded reset, its episodes spread over the segment's rollouts."""
-    steps, limit = rollout_steps(cfg), cfg.env.episode_steps
-    segment = cfg.ppo.segment_episodes * limit // steps
+
+def iteration_shape(cfg: Config, iteration: int) -> tuple[int, int, bool, int]:
+    """(steps, time limit, continues, stagger) of iteration ``iteration``'s collection: episodes go
+    on across the iterations of a segment; its last iteration ends them all, and its first starts
+    from a seeded reset, the episodes spread over the segment's rollouts."""
+    steps, limit, segment = rollout_steps(cfg), cfg.env.episode_steps, segment_iterations(cfg)
     stagger = limit // steps if iteration % segment == 0 and segment > 1 else 0
     return steps, limit, (iteration + 1) % segment != 0, stagger
 
@@ -151,9 +154,7 @@ class Collector:
         self.since_reset: list[dict] = []
         """What each collection since the segment's seeded reset was made with (its seed, the policy's
         weights, the scenario's parameters, its shape): enough to collect it again (``replay``)."""
-        self.pending: dict | None = None
-        """Collecting ahead: the collection in flight (recorded as ``since_reset``'s, plus whether its
-        episodes go on); it is in every checkpoint, and a resume starts it again."""
+        self.pending: dict | None = None  # collecting ahead: the collection in flight, kept in checkpoints
         self.lagged = False  # the last batch was collected ahead, by the policy from before the last update
         self._workers: list[_Worker] = []
         remote = [w for w in range(len(sizes)) if ahead or w > 0]
@@ -218,8 +219,8 @@ class Collector:
         return _joined([_rollout_of(reply) for reply in replies])
 
     def _remember(self, record: dict | None) -> None:
-        if record is not None and record.pop("continues"):  # the episodes go on: a resume must first bring them back
-            self.since_reset.append(record)
+        if record is not None and record["continues"]:  # the episodes go on: a resume must first bring them back
+            self.since_reset.append({k: v for k, v in record.items() if k != "continues"})
         else:  # every episode ended: the next collection starts from a seeded reset
             self.since_reset = []
 
@@ -251,8 +252,7 @@ class Collector:
 
 
 def _record(model: torch.nn.Module | None, env: TeamEnv, seed: int, steps: int, limit: int, continues: bool, stagger: int) -> dict:
-    """A collection as a checkpoint keeps it: seed, the policy's weights (``model`` None: none
-    needed), the scenario's parameters, its shape, and whether its episodes go on."""
+    """A collection as a checkpoint keeps it: seed, weights (None: not needed), scenario parameters, shape, continues."""
     weights = {} if model is None else _weights(model)
     overrides = dict(env.scenario_overrides)
     return {"seed": seed, "state": weights, "overrides": overrides, "shape": [steps, limit, stagger], "continues": continues}

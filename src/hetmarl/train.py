@@ -29,7 +29,7 @@ import torch
 import yaml
 
 from hetmarl.checkpoint import FORMAT_VERSION, CheckpointDir, atomic_write_text, load_checkpoint
-from hetmarl.collection import Collector, iteration_shape, num_envs_for, plan_shares, rollout_steps, update_threads_for
+from hetmarl.collection import Collector, iteration_shape, num_envs_for, plan_shares, rollout_steps, segment_iterations, update_threads_for
 from hetmarl.config import Config, TrainConfig
 from hetmarl.curriculum import Callback, build_curriculum
 from hetmarl.envs import EnvSignature, TeamEnv
@@ -106,7 +106,7 @@ class Trainer:
         self.best_reward = -math.inf
         # Episodes go on across the iterations of a segment; each segment starts from a seeded
         # reset, and a resume inside one replays it from there (collection.py).
-        self.segment = cfg.ppo.segment_episodes * cfg.env.episode_steps // rollout_steps(cfg)
+        self.segment = segment_iterations(cfg)
         # A round: the iterations in which every env completes one episode (a segment has K of them).
         self.round = cfg.env.episode_steps // rollout_steps(cfg)
         self.round_episodes: list[EpisodeStats] = []
@@ -164,7 +164,8 @@ class Trainer:
         self.model.eval()
         with torch_threads(cfg.train.threads):
             # Collecting ahead, the next iteration's collection starts here, before this update.
-            then = (iteration_seed(cfg.train.seed, self.iteration + 1), *iteration_shape(cfg, self.iteration + 1))
+            following = self.iteration + 1
+            then = (iteration_seed(cfg.train.seed, following), *iteration_shape(cfg, following)) if cfg.train.collect_ahead else None
             shape = iteration_shape(cfg, self.iteration)
             rollout, episodes = self.collector.collect(self.model, seed, self.sampler, *shape, then=then)
         t1 = time.perf_counter()

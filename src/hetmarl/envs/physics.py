@@ -20,16 +20,14 @@ from __future__ import annotations
 from typing import Any
 
 
-def skip_fixed_entity_friction(world: Any) -> bool:
-    """Make ``world`` skip the friction of entities that are neither movable nor rotatable.
-
-    Returns whether the world was changed (False for a simulator without the method, where
-    nothing is done). The flags are read at every call, so an entity made movable during an
-    episode gets its friction again from that substep on.
+def skip_fixed_entity_friction(world: Any) -> None:
+    """Make ``world`` skip the friction of entities that are neither movable nor rotatable (a
+    simulator without the method is left as it is). The flags are read at every call, so an
+    entity made movable during an episode gets its friction again from that substep on.
     """
     friction = getattr(world, "_apply_friction_force", None)
     if friction is None:
-        return False
+        return
 
     def friction_of_moving_entities(entity: Any) -> None:
         if entity.movable or entity.rotatable:
@@ -37,4 +35,3 @@ def skip_fixed_entity_friction(world: Any) -> bool:
 
     # An attribute of the instance is found before the class's method, so World.step calls this.
     world._apply_friction_force = friction_of_moving_entities
-    return True
