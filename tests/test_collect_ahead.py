@@ -1,6 +1,7 @@
 """``train.collect_ahead``: the next batch is collected by workers while the update runs."""
 
 import copy
+import dataclasses
 
 import pytest
 import torch
@@ -14,6 +15,7 @@ from hetmarl.logger import read_metrics
 from hetmarl.models import build_model
 from hetmarl.ppo import collect, make_batch, proximal
 from hetmarl.ppo import distributions as D
+from hetmarl.ppo.rollout import collect_segment
 from hetmarl.ppo.update import ppo_loss
 from hetmarl.train import Trainer, TrainingInterrupted, iteration_seed, train
 from test_checkpoint import InterruptAt, comparable
@@ -110,7 +112,7 @@ def test_a_batch_of_an_older_policy_is_clipped_against_the_current_one_and_weigh
     rollout, _ = collect(env, old, 50, torch.Generator().manual_seed(0))
     batch = make_batch(rollout, cfg.ppo)
     _, naive = ppo_loss(new, batch, cfg.ppo, 0.0)
-    fixed = proximal(batch, new)
+    fixed = proximal(rollout, new, cfg.ppo)
     loss, stats = ppo_loss(new, fixed, cfg.ppo, 0.0)
     # Against the collector, the update would start with part of its clip used up; against the
     # current policy nothing is clipped yet and the KL is zero.
@@ -118,9 +120,34 @@ def test_a_batch_of_an_older_policy_is_clipped_against_the_current_one_and_weigh
     mean, log_std, _ = new(batch.obs)
     torch.testing.assert_close(fixed.weights, torch.exp(D.log_prob(batch.actions, mean, log_std) - batch.log_probs))
     # Its gradient is the importance-sampled policy gradient for the collected data, unclipped.
-    reference = -(torch.exp(D.log_prob(batch.actions, mean, log_std) - batch.log_probs) * batch.advantages).mean()
+    reference = -(torch.exp(D.log_prob(batch.actions, mean, log_std) - batch.log_probs) * fixed.advantages).mean()
     got = torch.autograd.grad(loss, list(new.parameters()), allow_unused=True)
     want = torch.autograd.grad(reference, list(new.parameters()), allow_unused=True)
     for g, w in zip(got, want):
         if w is not None:
             torch.testing.assert_close(g, w, rtol=1e-4, atol=1e-6)
+
+
+def test_a_batch_collected_ahead_is_valued_by_the_current_critic_and_equals_the_on_policy_batch_without_a_lag():
+    cfg = tiny_config(extra=["env.max_steps=50"])
+    env = TeamEnv(cfg.env, 4, seed=0)
+    torch.manual_seed(0)
+    old = build_model(cfg.model, env).eval()
+    rollout, _ = collect_segment(env, old, 25, torch.Generator().manual_seed(0), time_limit=50, continues=True)[:2]
+    # The rollout keeps where its episodes stand after the cut: the collector's bootstrap value is of it.
+    torch.testing.assert_close(old(rollout.bootstrap_obs[0])[2], rollout.next_values[-1])
+    on_policy = make_batch(rollout, cfg.ppo)
+    same = proximal(rollout, old, cfg.ppo)  # no update in between: nothing to correct
+    for name in ("advantages", "returns", "log_probs", "means", "log_stds"):
+        torch.testing.assert_close(getattr(same, name), getattr(on_policy, name), rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(same.weights, torch.ones_like(same.weights), rtol=1e-5, atol=1e-5)
+    new = copy.deepcopy(old)
+    with torch.no_grad():  # a critic one update newer gives other advantages, from its own values
+        for p in new.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    revalued = proximal(rollout, new, cfg.ppo)
+    values = new(torch.cat([rollout.obs, rollout.bootstrap_obs]).flatten(0, 1))[2].unflatten(0, (26, 4))
+    want = make_batch(dataclasses.replace(rollout, values=values[:-1], next_values=values[1:]), cfg.ppo)
+    torch.testing.assert_close(revalued.advantages, want.advantages)
+    torch.testing.assert_close(revalued.returns, want.returns)
+    assert not torch.allclose(revalued.returns, on_policy.returns, atol=1e-3)

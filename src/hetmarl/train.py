@@ -174,9 +174,8 @@ class Trainer:
         self.model.train()
         # Big minibatch matmuls use every core well; the simulator's small ops do not.
         with torch_threads(self.update_threads):
-            batch = make_batch(rollout, cfg.ppo)
-            if self.collector.lagged:  # collected ahead, by the policy from before the last update
-                batch = proximal(batch, self.model)
+            # Collected ahead, by the policy from before the last update: see ``proximal``.
+            batch = proximal(rollout, self.model, cfg.ppo) if self.collector.lagged else make_batch(rollout, cfg.ppo)
             track = self.model.track_diversity  # dico's SND estimate follows every gradient step
             self.kl_coeff, stats = update(self.model, self.optimizer, batch, cfg.ppo, self.kl_coeff, self.shuffler, track, self.loss_fn)
         t2 = time.perf_counter()

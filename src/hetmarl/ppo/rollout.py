@@ -43,6 +43,10 @@ class Rollout:
     rewards: torch.Tensor
     terminated: torch.Tensor
     episode_end: torch.Tensor
+    bootstrap_obs: torch.Tensor
+    """``[1, E, A, obs_dim]``: where each episode stands after the last step (before any restart),
+    the observation ``next_values[-1]`` is the value of; kept so that a critic newer than the
+    collector's can value the whole rollout again (``ppo.update.proximal``)."""
 
     @property
     def frames(self) -> int:
@@ -170,6 +174,7 @@ def collect_segment(
             # the return is bootstrapped from the value of where each episode stands, before any
             # restart below.
             _, _, final_value = model(next_obs)
+            bootstrap_obs = next_obs.clone()  # the restarts below write into next_obs
         if terminated.any() or last:
             # Episodes that ended: a termination, or the time limit. An episode cut by the end of
             # the rollout, or restarted in place (below), is not counted there (incomplete).
@@ -192,7 +197,7 @@ def collect_segment(
     episode_end = stacked["terminated"].clone()
     episode_end[-1] = True  # the time limit ends every episode still running
     next_values = torch.cat([stacked["values"][1:], final_value.unsqueeze(0)])
-    r = Rollout(**stacked, next_values=next_values, episode_end=episode_end)
+    r = Rollout(**stacked, next_values=next_values, episode_end=episode_end, bootstrap_obs=bootstrap_obs.unsqueeze(0))
     stats = EpisodeStats(
         returns=torch.cat(finished_returns),
         success=torch.cat(finished_success) if env.has_success else None,

@@ -14,6 +14,7 @@ loss shrink every other agent's step. A shared model keeps one clip and one coef
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import os
@@ -73,8 +74,9 @@ def make_batch(rollout: Rollout, cfg: PPOConfig) -> Batch:
 
 
 @torch.no_grad()
-def proximal(batch: Batch, model: torch.nn.Module, chunk: int = 8192) -> Batch:
-    """The batch of an older policy (``train.collect_ahead``) made ready for ``model``'s update.
+def proximal(rollout: Rollout, model: torch.nn.Module, cfg: PPOConfig, chunk: int = 8192) -> Batch:
+    """The batch of a rollout collected by an older policy (``train.collect_ahead``), made ready
+    for ``model``'s update.
 
     PPO's clip and KL bound how far an update moves from the policy it starts from. Measured
     against the policy that collected, one update older, they would spend part of that bound on
@@ -83,11 +85,22 @@ def proximal(batch: Batch, model: torch.nn.Module, chunk: int = 8192) -> Batch:
     the decoupled objective of Hilton et al. (2021), the clip and the KL are taken against the
     current policy (the proximal one: its means, log-stds and log-probabilities replace the
     collector's), and each sample's surrogate is weighted by pi_proximal / pi_collector, which
-    keeps the gradient an estimate for the collected data."""
+    keeps the gradient an estimate for the collected data.
+
+    The advantages and value targets come from the current critic too (GAE over its values of
+    the rollout's observations and of ``bootstrap_obs``), as an on-policy update's would: with
+    the collector's one-update-old values, give_way seeds 0 and 2 needed 50 and more than 100
+    iterations where the on-policy runs needed 40 and 35; with the current critic's, 35 and 35
+    (docs/performance.md)."""
+    T, E = rollout.rewards.shape[:2]
+    obs = torch.cat([rollout.obs, rollout.bootstrap_obs]).flatten(0, 1)  # [(T + 1) E, A, obs_dim]
     model.eval()
-    outputs = [model(batch.obs[i : i + chunk]) for i in range(0, len(batch), chunk)]
+    outputs = [model(obs[i : i + chunk]) for i in range(0, len(obs), chunk)]
     model.train()
-    means, log_stds = (torch.cat([o[k] for o in outputs]) for k in (0, 1))
+    means, log_stds, values = (torch.cat([o[k] for o in outputs]).unflatten(0, (T + 1, E)) for k in range(3))
+    revalued = dataclasses.replace(rollout, values=values[:-1], next_values=values[1:])
+    batch = make_batch(revalued, cfg)
+    means, log_stds = means[:-1].flatten(0, 1), log_stds[:-1].flatten(0, 1)
     log_probs = D.log_prob(batch.actions, means, log_stds)
     weights = torch.exp(log_probs - batch.log_probs)
     return Batch(batch.obs, batch.actions, log_probs, means, log_stds, batch.advantages, batch.returns, weights)
