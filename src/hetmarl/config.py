@@ -156,7 +156,8 @@ class TrainConfig:
     with the policy from before that update, so collection and update use the cores at once (CPU
     only; the update then gets the cores the workers leave). The batch is one update older than the
     policy: its clip and KL are taken against the current policy, each sample weighted by
-    pi_current / pi_collector (``ppo.update.proximal``). A run's numbers change with it (README,
+    pi_current / pi_collector, and its advantages come from the current critic's values
+    (``ppo.update.proximal``). A run's numbers change with it (README,
     Performance, has the measured effect); a resume keeps it exact (collection.py)."""
     update_threads: int | None = None
     """torch CPU threads for the PPO update. None: every usable core, recorded in config.yaml when a
