@@ -34,6 +34,7 @@ import torch
 from hetmarl.collection import num_envs_for
 from hetmarl.envs import TeamEnv
 from hetmarl.models import build_model
+from hetmarl.models.layers import ACTIVATIONS
 from hetmarl.ppo import collect
 from hetmarl.ppo.update import clip_gradients, ppo_loss, split_parameters, update
 from hetmarl.presets import resolve_config
@@ -116,7 +117,9 @@ def main() -> None:
     )
     if args.profile:
         rows = cfg.ppo.minibatch_size * env.n_agents  # a layer's product folds agents into the rows
-        print(f"  this machine now: {product_gauge(rows, cfg.model.hidden, cfg.train.update_threads or usable_cores())}")
+        threads = cfg.train.update_threads or usable_cores()
+        print(f"  this machine now: {product_gauge(rows, cfg.model.hidden, threads)}")
+        print(f"  this machine now: {activation_gauge(rows, cfg.model.hidden, threads, cfg.model.activation)}")
     variants = {"default": []} | {" ".join(o): list(o) for o in args.compare}
     if args.update_only:
         for name in args.models:
@@ -275,6 +278,24 @@ def product_gauge(rows: int, width: int, threads: int) -> str:
                 a @ b
             rates.append(2 * rows * width * width * n / (time.perf_counter() - t) / 1e9)
     return f"[{rows}, {width}] x [{width}, {width}] products: float32 {rates[0]:.0f} GFLOP/s, bf16 {rates[1]:.0f} GFLOP/s"
+
+
+def activation_gauge(rows: int, width: int, threads: int, activation: str) -> str:
+    """The model's activation over a tensor of the update's shape, in float32 and bf16: under
+    bf16 autocast the activations run in bf16, and on some CPUs an activation is far slower there
+    (tanh, the paper's, 5.5 x float32 on the development machine) than the products gain."""
+    fn = ACTIVATIONS[activation]()
+    ms = []
+    with torch_threads(threads):
+        for dtype in (torch.float32, torch.bfloat16):
+            x = torch.randn(rows, width, dtype=dtype)
+            for _ in range(5):
+                fn(x)
+            t, n = time.perf_counter(), 50
+            for _ in range(n):
+                fn(x)
+            ms.append(1000 * (time.perf_counter() - t) / n)
+    return f"{activation} of [{rows}, {width}]: float32 {ms[0]:.2f} ms, bf16 {ms[1]:.2f} ms ({ms[1] / ms[0]:.1f} x)"
 
 
 if __name__ == "__main__":
