@@ -32,6 +32,7 @@ FLOORS = {
     "hetmarl.presets": 3,
     "hetmarl.rundir": 3,
     "hetmarl.collection": 3,
+    "hetmarl.collection_worker": 3,
     "hetmarl.train": 4,
     "hetmarl.evaluate": 4,
     "hetmarl.render": 4,

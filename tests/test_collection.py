@@ -4,7 +4,8 @@ import pytest
 import torch
 
 from conftest import tiny_config
-from hetmarl.collection import Collector, collect_share, plan_shares, share_seed, share_sizes
+from hetmarl.collection import Collector, plan_shares, share_seed, share_sizes
+from hetmarl.collection_worker import collect_share
 from hetmarl.curriculum import Callback
 from hetmarl.envs import TeamEnv
 from hetmarl.errors import HetmarlError

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-import hetmarl.collection as collection_module
+import hetmarl.collection_worker as collection_module
 from conftest import tiny_config
 from hetmarl.analysis.snd import measure_snd, snd
 from hetmarl.config import ModelConfig

@@ -29,34 +29,22 @@ that the simulation and the update use the cores at once; the batch is one updat
 policy (``ppo.update.proximal`` corrects for that). A checkpoint also records the collection in
 flight (``pending``), and a resume starts it again, so the run stays exact.
 
-Messages travel as ``torch.save`` bytes over a socket and are read back with ``weights_only``: no
-shared memory, nothing but tensors, numbers and strings. A worker ignores Ctrl-C (the trainer
-saves and stops it) and exits when the trainer closes it, or when the trainer's end of the socket
-closes because the trainer has gone.
+The worker processes, and what one share of a collection does, are ``hetmarl.collection_worker``'s.
 """
 
 from __future__ import annotations
 
 import copy
-import io
 import math
-import os
-import signal
-import socket
-import subprocess
-import sys
 from dataclasses import fields
-from multiprocessing.connection import Connection
-from pathlib import Path
 
 import torch
 
+from hetmarl.collection_worker import Worker, collect_share, raise_error, rollout_of
 from hetmarl.config import Config
-from hetmarl.config_text import config_from_dict
 from hetmarl.envs import TeamEnv
 from hetmarl.errors import HetmarlError
-from hetmarl.models import build_model
-from hetmarl.ppo import Carry, EpisodeStats, NonFiniteError, Rollout, collect_segment, staggered_start
+from hetmarl.ppo import Carry, EpisodeStats, Rollout
 
 
 def rollout_steps(cfg: Config) -> int:
@@ -123,23 +111,6 @@ def plan_shares(num_envs: int, workers: int, device: torch.device, ahead: bool =
     return share_sizes(num_envs, workers)
 
 
-def collect_share(
-    env: TeamEnv,
-    model: torch.nn.Module,
-    sampler: torch.Generator,
-    carry: Carry | None,
-    steps: int,
-    limit: int,
-    continues: bool,
-    stagger: int,
-) -> tuple[Rollout, EpisodeStats, Carry | None]:
-    """One share's rollout: from ``carry``, or (``stagger`` > 1) from a staggered start whose
-    episodes spread over ``stagger`` rollouts, or from a reset."""
-    if stagger > 1:
-        carry = staggered_start(env, model, steps, stagger, sampler)
-    return collect_segment(env, model, steps, sampler, False, carry, limit, continues)
-
-
 class Collector:
     """The batch of each iteration, from ``env`` (this process's share) and the workers' shares.
 
@@ -156,10 +127,10 @@ class Collector:
         weights, the scenario's parameters, its shape): enough to collect it again (``replay``)."""
         self.pending: dict | None = None  # collecting ahead: the collection in flight, kept in checkpoints
         self.lagged = False  # the last batch was collected ahead, by the policy from before the last update
-        self._workers: list[_Worker] = []
+        self._workers: list[Worker] = []
         remote = [w for w in range(len(sizes)) if ahead or w > 0]
         if remote:
-            self._workers = [_Worker(cfg, sizes[w], share_seed(cfg.train.seed, w)) for w in remote]
+            self._workers = [Worker(cfg, sizes[w], share_seed(cfg.train.seed, w)) for w in remote]
             try:
                 for worker in self._workers:
                     worker.wait_ready()  # started together above, so their imports overlap
@@ -199,8 +170,8 @@ class Collector:
             replies = [worker.reply() for worker in self._workers]
         self._remember(record)
         for reply in replies:
-            _raise_error(reply)
-        return _joined([(rollout, episodes)] + [_rollout_of(reply) for reply in replies])
+            raise_error(reply)
+        return _joined([(rollout, episodes)] + [rollout_of(reply) for reply in replies])
 
     def start(self, record: dict) -> None:
         """Collecting ahead: send the collection ``record`` describes to every share's worker, and
@@ -214,9 +185,9 @@ class Collector:
         record, self.pending = self.pending, None
         replies = [worker.reply() for worker in self._workers]
         for reply in replies:
-            _raise_error(reply)
+            raise_error(reply)
         self._remember(record)
-        return _joined([_rollout_of(reply) for reply in replies])
+        return _joined([rollout_of(reply) for reply in replies])
 
     def _remember(self, record: dict | None) -> None:
         if record is not None and record["continues"]:  # the episodes go on: a resume must first bring them back
@@ -276,123 +247,3 @@ def _joined(parts: list[tuple[Rollout, EpisodeStats]]) -> tuple[Rollout, Episode
 def _weights(model: torch.nn.Module) -> dict[str, torch.Tensor]:
     """A copy of the policy's weights as they are now, on the CPU (sent to workers, kept for replay)."""
     return {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
-
-
-# ---------------------------------------------------------------------- the worker processes
-def _pack(obj) -> bytes:
-    buffer = io.BytesIO()
-    torch.save(obj, buffer)
-    return buffer.getvalue()
-
-
-def _unpack(data: bytes):
-    return torch.load(io.BytesIO(data), weights_only=True)
-
-
-class _Worker:
-    """One worker process and the trainer's end of its socket.
-
-    The worker is a fresh interpreter running this module (``python -m hetmarl.collection FD``),
-    not a ``multiprocessing`` child: those re-run the user's main script on start-up, which fails
-    in any script that builds a Trainer without an ``if __name__ == "__main__"`` guard."""
-
-    def __init__(self, cfg: Config, num_envs: int, seed: int):
-        ours, theirs = socket.socketpair()
-        package_root = str(Path(__file__).resolve().parents[1])  # found by the worker as it is found here
-        env = os.environ | {"PYTHONPATH": os.pathsep.join(filter(None, [package_root, os.environ.get("PYTHONPATH")]))}
-        self.process = subprocess.Popen(
-            [sys.executable, "-m", "hetmarl.collection", str(theirs.fileno())], pass_fds=[theirs.fileno()], env=env, start_new_session=True
-        )
-        theirs.close()
-        self.conn = Connection(ours.detach())
-        self.send({"config": cfg.to_dict(), "num_envs": num_envs, "seed": seed})
-
-    def wait_ready(self) -> None:
-        _raise_error(self.reply())
-
-    def send(self, message: dict) -> None:
-        """Send ``message``; a worker that has died is left to ``reply``, which reports it."""
-        try:
-            self.conn.send_bytes(_pack(message))
-        except OSError:
-            pass
-
-    def reply(self) -> dict:
-        """The worker's answer to its last message; a worker that died answers with an error."""
-        try:
-            return _unpack(self.conn.recv_bytes())
-        except (EOFError, OSError):
-            try:
-                code: int | None = self.process.wait(timeout=5)  # its socket closed: it is exiting
-            except subprocess.TimeoutExpired:
-                code = None
-            message = f"a collection worker (pid {self.process.pid}) ended unexpectedly (exit code {code})"
-            return {"error": "HetmarlError", "message": message}
-
-    def close(self) -> None:
-        self.send({"close": True})
-        # Closed before waiting: a worker still collecting (after Ctrl-C) then fails to send its
-        # reply and exits, instead of waiting for it to be read.
-        self.conn.close()
-        try:
-            self.process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait()
-
-
-def _raise_error(reply: dict) -> None:
-    """A worker's error, raised here as the trainer's own (a NaN policy stays a NonFiniteError)."""
-    if "error" in reply:
-        kind = NonFiniteError if reply["error"] == "NonFiniteError" else HetmarlError
-        raise kind(reply["message"])
-
-
-def _rollout_of(reply: dict) -> tuple[Rollout, EpisodeStats]:
-    episodes = reply["episodes"]
-    return Rollout(**reply["rollout"]), EpisodeStats(episodes["returns"], episodes["success"], episodes["extras"])
-
-
-def _serve(conn: Connection) -> None:
-    """A worker's life: build its share's env and a model, then collect on request until closed."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the trainer's to handle
-    try:
-        setup = _unpack(conn.recv_bytes())
-        cfg = config_from_dict(setup["config"])
-        torch.set_num_threads(cfg.train.threads)
-        env = TeamEnv(cfg.env, setup["num_envs"], "cpu", seed=setup["seed"])
-        model = build_model(cfg.model, env).eval()
-    except Exception as err:  # e.g. a scenario that fails to build: the trainer reports it
-        conn.send_bytes(_pack({"error": type(err).__name__, "message": str(err)}))
-        return
-    conn.send_bytes(_pack({"ready": True}))
-    sampler, carry = torch.Generator(), None
-    while True:
-        try:
-            job = _unpack(conn.recv_bytes())
-        except (EOFError, OSError):  # the trainer has gone
-            return
-        if "close" in job:
-            return
-        try:
-            model.load_state_dict(job["state"])
-            env.seed(job["seed"])
-            sampler.manual_seed(job["seed"])
-            for name, value in job["overrides"].items():
-                env.set_scenario_param(name, value)
-            rollout, episodes, carry = collect_share(
-                env, model, sampler, carry, job["steps"], job["limit"], job["continues"], job["stagger"]
-            )
-        except Exception as err:
-            reply: dict[str, object] = {"error": type(err).__name__, "message": str(err)}
-        else:
-            stats = {"returns": episodes.returns, "success": episodes.success, "extras": episodes.extras}
-            reply = {"rollout": {f.name: getattr(rollout, f.name) for f in fields(Rollout)}, "episodes": stats}
-        try:
-            conn.send_bytes(_pack(reply))
-        except OSError:  # the trainer stopped while this share was being collected
-            return
-
-
-if __name__ == "__main__":  # a worker process (``_Worker``)
-    _serve(Connection(int(sys.argv[1])))
