@@ -283,7 +283,7 @@ def product_gauge(rows: int, width: int, threads: int) -> str:
 def activation_gauge(rows: int, width: int, threads: int, activation: str) -> str:
     """The model's activation over a tensor of the update's shape, in float32 and bf16: under
     bf16 autocast the activations run in bf16, and on some CPUs an activation is far slower there
-    (tanh, the paper's, 5.5 x float32 on the development machine) than the products gain."""
+    (tanh, the paper's, 4.4-5.5 x float32 on the development machine) than the products gain."""
     fn = ACTIVATIONS[activation]()
     ms = []
     with torch_threads(threads):
