@@ -44,7 +44,11 @@ def test_collecting_ahead_learns_its_first_batch_as_before_and_then_from_a_polic
     assert train_columns(ahead[1]) != train_columns(before[1])
 
 
-@pytest.mark.parametrize("extra", [[], HALF], ids=["whole-episodes", "segments"])
+@pytest.mark.parametrize(
+    "extra",
+    [[], HALF, [*HALF, "ppo.segment_episodes=2"]],  # the last: a resume inside a segment, its collections replayed
+    ids=["whole-episodes", "segments", "segments-of-two-episodes"],
+)
 def test_a_run_collecting_ahead_resumes_exactly_and_leaves_no_process_behind(tmp_path, extra):
     cfg = [*AHEAD, *extra, "train.iterations=4", "train.checkpoint_every=10"]
     keep = KeepWorkers()
