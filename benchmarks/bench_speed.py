@@ -264,6 +264,16 @@ def step_flops(trainer: Trainer, mb, coeff) -> float:
     return float(counter.get_total_flops())
 
 
+def seconds_per_call(fn, *args: torch.Tensor, calls: int = 50) -> float:
+    """Mean wall time of ``fn(*args)`` over ``calls`` calls, after 5 untimed ones."""
+    for _ in range(5):
+        fn(*args)
+    t = time.perf_counter()
+    for _ in range(calls):
+        fn(*args)
+    return (time.perf_counter() - t) / calls
+
+
 def product_gauge(rows: int, width: int, threads: int) -> str:
     """How fast this machine multiplies matrices of the update's shape right now, in float32 and
     bf16: the compute counterpart of the raw-VMAS figure, to read a step's GFLOP/s against."""
@@ -271,12 +281,7 @@ def product_gauge(rows: int, width: int, threads: int) -> str:
     with torch_threads(threads):
         for dtype in (torch.float32, torch.bfloat16):
             a, b = torch.randn(rows, width, dtype=dtype), torch.randn(width, width, dtype=dtype)
-            for _ in range(5):
-                a @ b
-            t, n = time.perf_counter(), 50
-            for _ in range(n):
-                a @ b
-            rates.append(2 * rows * width * width * n / (time.perf_counter() - t) / 1e9)
+            rates.append(2 * rows * width * width / seconds_per_call(torch.matmul, a, b) / 1e9)
     return f"[{rows}, {width}] x [{width}, {width}] products: float32 {rates[0]:.0f} GFLOP/s, bf16 {rates[1]:.0f} GFLOP/s"
 
 
@@ -289,12 +294,7 @@ def activation_gauge(rows: int, width: int, threads: int, activation: str) -> st
     with torch_threads(threads):
         for dtype in (torch.float32, torch.bfloat16):
             x = torch.randn(rows, width, dtype=dtype)
-            for _ in range(5):
-                fn(x)
-            t, n = time.perf_counter(), 50
-            for _ in range(n):
-                fn(x)
-            ms.append(1000 * (time.perf_counter() - t) / n)
+            ms.append(1000 * seconds_per_call(fn, x))
     return f"{activation} of [{rows}, {width}]: float32 {ms[0]:.2f} ms, bf16 {ms[1]:.2f} ms ({ms[1] / ms[0]:.1f} x)"
 
 
