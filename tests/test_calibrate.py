@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from rosbags.rosbag2 import Writer
+from rosbags import rosbag1, rosbag2
 from rosbags.typesys import Stores, get_typestore
 
 from hetmarl.cli import main
@@ -58,9 +58,12 @@ def bag(logs, tmp_path_factory):
 
 
 def write_bag(log, path):
-    """A ROS 2 bag as a robot would record it: TwistStamped commands sent just before each step,
-    and Odometry with the twist in the body frame of a robot turned by YAW, stamped in epoch time."""
+    """A ROS 2 bag (a ROS 1 bag for a path ending in .bag) as a robot would record it: TwistStamped
+    commands sent just before each step, and Odometry with the twist in the body frame of a robot
+    turned by YAW, stamped in epoch time."""
     store = get_typestore(Stores.ROS2_HUMBLE)
+    ros1 = Path(path).suffix == ".bag"
+    serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
     T = store.types
     epoch = 1_700_000_000.0
     c, s = math.cos(-YAW), math.sin(-YAW)  # world -> body
@@ -73,14 +76,14 @@ def write_bag(log, path):
         return T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=round((t - sec) * 1e9)), frame_id=frame)
 
     zero = T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
-    with Writer(path, version=9) as writer:
+    with rosbag1.Writer(path) if ros1 else rosbag2.Writer(path, version=9) as writer:
         cmd = writer.add_connection("/robot1/cmd_vel", "geometry_msgs/msg/TwistStamped", typestore=store)
         odom = writer.add_connection("/robot1/odom", "nav_msgs/msg/Odometry", typestore=store)
         for k, t in enumerate(log.t + epoch):
             sent = t - 0.004
             twist = T["geometry_msgs/msg/Twist"](linear=body(*log.cmd[k]), angular=zero)
             msg = T["geometry_msgs/msg/TwistStamped"](header=header(sent, "base_link"), twist=twist)
-            writer.write(cmd, int(sent * 1e9), store.serialize_cdr(msg, msg.__msgtype__))
+            writer.write(cmd, int(sent * 1e9), serialize(msg, msg.__msgtype__))
             pose = T["geometry_msgs/msg/Pose"](
                 position=T["geometry_msgs/msg/Point"](x=log.pos[k, 0], y=log.pos[k, 1], z=0.0),
                 orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(YAW / 2), w=math.cos(YAW / 2)),
@@ -93,7 +96,7 @@ def write_bag(log, path):
                     twist=T["geometry_msgs/msg/Twist"](linear=body(*log.vel[k]), angular=zero), covariance=np.zeros(36)
                 ),
             )
-            writer.write(odom, int((t + 0.002) * 1e9), store.serialize_cdr(msg, msg.__msgtype__))
+            writer.write(odom, int((t + 0.002) * 1e9), serialize(msg, msg.__msgtype__))
     return path
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import torch
 
-from hetmarl.errors import HetmarlError
+from hetmarl.errors import HetmarlError, first_line
 
 FORMAT_VERSION = 1
 REQUIRED_KEYS = ("format_version", "iteration", "frames", "model", "optimizer", "kl_coeff", "signature", "config")
@@ -75,8 +75,7 @@ def load_checkpoint(path: str | Path) -> dict:
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for a truncated or foreign file
-        reason = str(err).strip().splitlines()[0][:120] if str(err).strip() else type(err).__name__
-        raise HetmarlError(f"checkpoint {str(path)!r} is corrupt or not a hetmarl checkpoint ({reason})") from None
+        raise HetmarlError(f"checkpoint {str(path)!r} is corrupt or not a hetmarl checkpoint ({first_line(err)})") from None
     if not isinstance(state, dict) or any(k not in state for k in REQUIRED_KEYS):
         raise HetmarlError(f"checkpoint {str(path)!r} is not a hetmarl checkpoint (missing keys)")
     if state["format_version"] != FORMAT_VERSION:

@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from hetmarl.errors import HetmarlError
+from hetmarl.errors import HetmarlError, first_line
 
 CSV_COLUMNS = ("t", "cmd_x", "cmd_y", "pos_x", "pos_y", "vel_x", "vel_y")
 CMD_TYPES = ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped")
@@ -138,7 +141,6 @@ def read_bag(path: str | Path, cmd_topic: str, odom_topic: str, twist_frame: str
     """
     if twist_frame not in TWIST_FRAMES:
         raise HetmarlError(f"--twist-frame {twist_frame!r} is not one of: {', '.join(TWIST_FRAMES)}")
-    reader_cls = _any_reader()
     topics = _topics(path)
     for flag, topic, valid in (("--cmd-topic", cmd_topic, CMD_TYPES), ("--odom-topic", odom_topic, (ODOM_TYPE,))):
         if topic not in topics:
@@ -148,19 +150,16 @@ def read_bag(path: str | Path, cmd_topic: str, odom_topic: str, twist_frame: str
     stamped = topics[cmd_topic].endswith("TwistStamped")
     cmd_rows: list[tuple[float, float, float]] = []
     odom_rows: list[tuple[float, ...]] = []
-    with reader_cls([Path(path)]) as reader:
-        wanted = [c for c in reader.connections if c.topic in (cmd_topic, odom_topic)]
-        for connection, recorded, raw in reader.messages(connections=wanted):
-            msg = reader.deserialize(raw, connection.msgtype)
-            if connection.topic == cmd_topic:
-                twist = msg.twist if stamped else msg
-                t = _stamp(msg.header) if stamped else recorded * 1e-9
-                cmd_rows.append((t, twist.linear.x, twist.linear.y))
-            else:
-                p, q, v = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist.linear
-                t = _stamp(msg.header) if stamped else recorded * 1e-9
-                yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
-                odom_rows.append((t, p.x, p.y, v.x, v.y, yaw))
+    for topic, recorded, msg in _messages(path, (cmd_topic, odom_topic)):
+        if topic == cmd_topic:
+            twist = msg.twist if stamped else msg
+            t = _stamp(msg.header) if stamped else recorded * 1e-9
+            cmd_rows.append((t, twist.linear.x, twist.linear.y))
+        else:
+            p, q, v = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist.linear
+            t = _stamp(msg.header) if stamped else recorded * 1e-9
+            yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+            odom_rows.append((t, p.x, p.y, v.x, v.y, yaw))
     for topic, got in ((cmd_topic, cmd_rows), (odom_topic, odom_rows)):
         if len(got) < 2:
             raise HetmarlError(f"bag {str(path)!r} holds {len(got)} message(s) on {topic!r}; calibrate needs a trajectory")
@@ -186,18 +185,39 @@ def _any_reader():
     return lambda paths: AnyReader(paths, default_typestore=store)
 
 
+@contextmanager
+def _readable(path: str | Path) -> Iterator[None]:
+    """Turn any error of rosbags reading the bag into one line naming it and what calibrate reads.
+
+    rosbags raises its own errors for most damage, but others from deeper down for some (a
+    UnicodeDecodeError for a .bag or a metadata.yaml of random bytes), so every Exception from
+    inside this block is taken as a damaged bag.
+    """
+    try:
+        yield
+    except Exception as err:
+        kind = "ROS 2 bag" if Path(path).is_dir() else "ROS 1 bag"
+        raise HetmarlError(
+            f"robot log {str(path)!r} is not a readable {kind} ({first_line(err)}); calibrate reads a ROS 2 bag "
+            "directory (with its metadata.yaml), a ROS 1 .bag file or a CSV file"
+        ) from None
+
+
 def _topics(path: str | Path) -> dict[str, str]:
     """Each topic of the bag and its message type."""
     reader_cls = _any_reader()
-    from rosbags.highlevel import AnyReaderError
+    with _readable(path), reader_cls([Path(path)]) as reader:
+        return {c.topic: c.msgtype for c in reader.connections}
 
-    try:
-        with reader_cls([Path(path)]) as reader:
-            return {c.topic: c.msgtype for c in reader.connections}
-    except (AnyReaderError, OSError) as err:
-        raise HetmarlError(
-            f"{str(path)!r} is not a readable ROS bag (a ROS 2 bag is a directory with a metadata.yaml): {err}".splitlines()[0]
-        ) from None
+
+def _messages(path: str | Path, topics: tuple[str, ...]) -> Iterator[tuple[str, int, Any]]:
+    """(topic, record time in ns, decoded message) of each message on ``topics``, in the bag's order.
+    Only the reading is inside ``_readable``: an error of the caller's is not taken for a damaged bag."""
+    reader_cls = _any_reader()
+    with _readable(path), reader_cls([Path(path)]) as reader:
+        wanted = [c for c in reader.connections if c.topic in topics]
+        for connection, recorded, raw in reader.messages(connections=wanted):
+            yield connection.topic, recorded, reader.deserialize(raw, connection.msgtype)
 
 
 def _topic_list(path: str | Path) -> str:

@@ -19,9 +19,25 @@ from types import ModuleType
 
 import numpy as np
 
-from hetmarl.errors import HetmarlError
+from hetmarl.errors import HetmarlError, first_line
 
 MANIFEST = "manifest.json"
+# The manifest keys that running an export reads, and its format's version, with the JSON type of
+# each: a dict is an object with those keys, a one-item list a list of such items, a tuple a
+# choice of types; float is any number, an integer included.
+MANIFEST_SCHEMA: dict = {
+    "format_version": int,
+    "scenario": str,
+    "n_agents": int,
+    "model": {"family": str},
+    "observation": {"obs_dim": int},
+    "message": {"layout": {"pos": [int]}},
+    "communication": {"used": bool, "range": (float, type(None))},
+    "agents": [{"message_file": str, "policy_file": str}],
+    "sha256": dict,
+}
+INPUTS = {"message": ("obs",), "policy": ("message", "received")}
+"""The inputs of each robot's two models, by name (``export`` writes them so)."""
 
 
 def deploy_modules() -> tuple[ModuleType, ModuleType]:
@@ -48,14 +64,12 @@ def sha256(data: bytes) -> str:
 
 
 class Robot:
-    """One robot's pair of ONNX models (as bytes), run with onnxruntime on one CPU thread."""
+    """One robot's pair of ONNX models (as bytes), run with onnxruntime on one CPU thread.
+    ``names``: the files they were read from, for the error when one is not such a model."""
 
-    def __init__(self, message_model: bytes, policy_model: bytes):
-        ort = runtime_module()
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = options.inter_op_num_threads = 1  # a robot's step is tiny
-        self.message_session = ort.InferenceSession(message_model, options, providers=["CPUExecutionProvider"])
-        self.policy_session = ort.InferenceSession(policy_model, options, providers=["CPUExecutionProvider"])
+    def __init__(self, message_model: bytes, policy_model: bytes, names: tuple[str, str] = ("message model", "policy model")):
+        self.message_session = session(message_model, "message", names[0])
+        self.policy_session = session(policy_model, "policy", names[1])
 
     def message(self, obs: np.ndarray) -> np.ndarray:
         """``[obs_dim]`` -> the message ``[msg_dim]`` this robot sends."""
@@ -65,6 +79,26 @@ class Robot:
         """Its own message and the ``[K, msg_dim]`` it received -> its action ``[action_size]``."""
         feed = {"message": np.asarray(message, dtype=np.float32), "received": np.asarray(received, dtype=np.float32)}
         return self.policy_session.run(None, feed)[0]
+
+
+def session(model: bytes, role: str, name: str):
+    """An onnxruntime session of ``model``, which must take the inputs ``INPUTS[role]``."""
+    ort = runtime_module()
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = options.inter_op_num_threads = 1  # a robot's step is tiny
+    try:
+        loaded = ort.InferenceSession(model, options, providers=["CPUExecutionProvider"])
+    except Exception as err:  # onnxruntime raises its own error types (InvalidProtobuf, InvalidArgument, ...)
+        raise HetmarlError(
+            f"{name!r} is not an ONNX model that onnxruntime can load ({first_line(err)}); export the run again with hetmarl export"
+        ) from None
+    inputs = tuple(i.name for i in loaded.get_inputs())
+    if sorted(inputs) != sorted(INPUTS[role]):
+        raise HetmarlError(
+            f"{name!r} takes the inputs {', '.join(inputs) or 'none'}; a robot's {role} model takes {', '.join(INPUTS[role])}: "
+            "export the run again with hetmarl export"
+        )
+    return loaded
 
 
 def neighbours(positions: np.ndarray, i: int, comm_range: float | None, nearest: int | None = None) -> list[int]:
@@ -116,6 +150,8 @@ def team_step(robots: list[Robot], obs: np.ndarray, manifest: dict, lost: list[l
 
 
 def read_manifest(directory: str | Path) -> dict:
+    """An export's manifest, checked against ``MANIFEST_SCHEMA``: a damaged one is one line naming
+    the file and the key."""
     directory = Path(directory)
     try:
         manifest = json.loads((directory / MANIFEST).read_text())
@@ -123,7 +159,59 @@ def read_manifest(directory: str | Path) -> dict:
         raise HetmarlError(f"{str(directory)!r} is not a hetmarl export ({MANIFEST}: {err})") from None
     if not isinstance(manifest, dict) or manifest.get("format") != "hetmarl-export":
         raise HetmarlError(f"{str(directory / MANIFEST)!r} is not a hetmarl export manifest")
+    check_schema(manifest, MANIFEST_SCHEMA, str(directory / MANIFEST), "")
+    if manifest["n_agents"] < 1 or len(manifest["agents"]) != manifest["n_agents"]:
+        raise HetmarlError(
+            f"{str(directory / MANIFEST)!r} has n_agents {manifest['n_agents']} but {len(manifest['agents'])} in agents; "
+            "export the run again with hetmarl export"
+        )
     return manifest
+
+
+def check_schema(value, schema, file: str, where: str) -> None:
+    """``value`` (the manifest's part at key path ``where``) against its part of ``MANIFEST_SCHEMA``."""
+    if isinstance(schema, dict):
+        if not isinstance(value, dict):
+            raise _schema_error(file, where, value, dict)
+        missing = [key for key in schema if key not in value]
+        if missing:
+            keys = ", ".join(repr(where + key) for key in missing)
+            what = f"key {keys} ({_type_name(schema[missing[0]])})" if len(missing) == 1 else f"keys {keys}"
+            raise HetmarlError(
+                f"{file!r} has no {what}; it is not a whole hetmarl export manifest: export the run again with hetmarl export"
+            )
+        for key, part in schema.items():
+            check_schema(value[key], part, file, f"{where}{key}.")
+    elif isinstance(schema, list):
+        if not isinstance(value, list):
+            raise _schema_error(file, where, value, list)
+        for k, item in enumerate(value):
+            check_schema(item, schema[0], file, f"{where[:-1]}[{k}].")
+    else:
+        types = schema if isinstance(schema, tuple) else (schema,)
+        types += (int,) if float in types else ()
+        # Python's bool is an int, but JSON's true and false are no number.
+        if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+            raise _schema_error(file, where, value, schema)
+
+
+def _type_name(schema) -> str:
+    if isinstance(schema, tuple):
+        return " or ".join(_type_name(t) for t in schema)
+    if isinstance(schema, list) or schema is list:
+        return "a list"
+    names = {dict: "an object", int: "an integer", float: "a number", str: "a string", bool: "true or false", type(None): "null"}
+    return names[schema]
+
+
+def _schema_error(file: str, where: str, value, schema) -> HetmarlError:
+    if isinstance(value, (dict, list)):
+        found = _type_name(type(value))
+    elif isinstance(value, str):
+        found = f"the string {json.dumps(value)}" if len(value) <= 40 else "a string"
+    else:
+        found = json.dumps(value)
+    return HetmarlError(f"{file!r}: {where[:-1]!r} is {found}; it must be {_type_name(schema)}")
 
 
 def read_checked(directory: Path, manifest: dict, name: str) -> bytes:
@@ -141,8 +229,13 @@ def load_export(directory: str | Path) -> tuple[dict, list[Robot]]:
     """An export's manifest and its robots, after checking every file against its sha256."""
     directory = Path(directory)
     manifest = read_manifest(directory)
-    data = {name: read_checked(directory, manifest, name) for name in manifest["sha256"]}
-    robots = [Robot(data[a["message_file"]], data[a["policy_file"]]) for a in manifest["agents"]]
+    # Every file sha256 lists, and any an agent names that it does not (which the check refuses).
+    names = set(manifest["sha256"]) | {a[key] for a in manifest["agents"] for key in ("message_file", "policy_file")}
+    data = {name: read_checked(directory, manifest, name) for name in sorted(names)}
+    robots = []
+    for a in manifest["agents"]:
+        files = a["message_file"], a["policy_file"]
+        robots.append(Robot(data[files[0]], data[files[1]], (str(directory / files[0]), str(directory / files[1]))))
     return manifest, robots
 
 
@@ -155,5 +248,6 @@ def load_robot(directory: str | Path, index: int) -> tuple[dict, Robot]:
     if not 0 <= index < n:
         raise HetmarlError(f"--agent {index} is out of range: the export {str(directory)!r} has {n} robots (--agent 0 to {n - 1})")
     agent = manifest["agents"][index]
-    message, policy = (read_checked(directory, manifest, agent[key]) for key in ("message_file", "policy_file"))
-    return manifest, Robot(message, policy)
+    files = agent["message_file"], agent["policy_file"]
+    message, policy = (read_checked(directory, manifest, f) for f in files)
+    return manifest, Robot(message, policy, (str(directory / files[0]), str(directory / files[1])))
