@@ -25,7 +25,6 @@ products of that shape reach right now (float32 and bf16), per variant.
 from __future__ import annotations
 
 import argparse
-import platform
 import statistics
 import time
 
@@ -33,6 +32,7 @@ import torch
 
 from hetmarl.collection import num_envs_for
 from hetmarl.envs import TeamEnv
+from hetmarl.machine import describe, product_rates, seconds_per_call
 from hetmarl.models import build_model
 from hetmarl.models.layers import ACTIVATIONS
 from hetmarl.ppo import collect
@@ -81,7 +81,7 @@ def main() -> None:
         # Its worker keeps collecting between its iterations and would slow the variants it alternates with.
         ap.error("train.collect_ahead cannot alternate with other trainers here: use benchmarks/bench_ahead.py")
     torch.set_num_threads(1)
-    print(f"machine: {platform.processor() or platform.machine()}, {torch.get_num_threads()} torch thread(s), torch {torch.__version__}")
+    print(f"machine: {describe()}")
 
     extra = list(args.set) + ([f"model.hidden={args.hidden}"] if args.hidden else []) + [f"train.device={args.device}"]
     if args.envs:  # e.g. thousands on a GPU: the batch grows with them, episodes stay whole
@@ -264,25 +264,11 @@ def step_flops(trainer: Trainer, mb, coeff) -> float:
     return float(counter.get_total_flops())
 
 
-def seconds_per_call(fn, *args: torch.Tensor, calls: int = 50) -> float:
-    """Mean wall time of ``fn(*args)`` over ``calls`` calls, after 5 untimed ones."""
-    for _ in range(5):
-        fn(*args)
-    t = time.perf_counter()
-    for _ in range(calls):
-        fn(*args)
-    return (time.perf_counter() - t) / calls
-
-
 def product_gauge(rows: int, width: int, threads: int) -> str:
     """How fast this machine multiplies matrices of the update's shape right now, in float32 and
     bf16: the compute counterpart of the raw-VMAS figure, to read a step's GFLOP/s against."""
-    rates = []
-    with torch_threads(threads):
-        for dtype in (torch.float32, torch.bfloat16):
-            a, b = torch.randn(rows, width, dtype=dtype), torch.randn(width, width, dtype=dtype)
-            rates.append(2 * rows * width * width / seconds_per_call(torch.matmul, a, b) / 1e9)
-    return f"[{rows}, {width}] x [{width}, {width}] products: float32 {rates[0]:.0f} GFLOP/s, bf16 {rates[1]:.0f} GFLOP/s"
+    fp32, bf16 = product_rates(rows, width, threads)
+    return f"[{rows}, {width}] x [{width}, {width}] products: float32 {fp32:.0f} GFLOP/s, bf16 {bf16:.0f} GFLOP/s"
 
 
 def activation_gauge(rows: int, width: int, threads: int, activation: str) -> str:

@@ -23,6 +23,7 @@ FLOORS = {
     "hetmarl.config": 1,
     "hetmarl.config_text": 1,
     "hetmarl.threads": 2,
+    "hetmarl.machine": 2,
     "hetmarl.envs": 2,
     "hetmarl.models": 2,
     "hetmarl.ppo": 2,

@@ -6,9 +6,10 @@ import torch
 
 from conftest import TINY, tiny_config
 from hetmarl.envs import TeamEnv
+from hetmarl.machine import bf16_native
 from hetmarl.models import build_model
 from hetmarl.ppo import collect, make_batch
-from hetmarl.ppo.update import bf16_supported, make_loss_fn, ppo_loss, update
+from hetmarl.ppo.update import make_loss_fn, ppo_loss, update
 from hetmarl.train import Trainer
 
 
@@ -57,7 +58,7 @@ def test_auto_precision_is_bf16_exactly_where_the_cpu_has_it():
     cfg, net, batch = team()
     auto, _, _ = loss_and_grads(make_loss_fn("auto", False, torch.device("cpu")), net, batch, cfg)
     fp32, _, _ = loss_and_grads(ppo_loss, net, batch, cfg)
-    assert torch.equal(auto, fp32) != bf16_supported(torch.device("cpu"))
+    assert torch.equal(auto, fp32) != bf16_native(torch.device("cpu"))
 
 
 def test_compiled_loss_matches_eager_loss_and_gradients():

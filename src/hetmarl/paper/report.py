@@ -1,4 +1,4 @@
-"""``hetmarl reproduce NAME --scale smoke|quick|paper|FILE.yaml``: one command per figure of the paper.
+"""``hetmarl reproduce NAME --scale smoke|quick|cpu|paper|FILE.yaml``: one command per figure of the paper.
 
 Each figure (``hetmarl.paper.figures``) trains what it needs through the sweep engine (so runs
 are resumable, shared between figures with the same training, and can go to Ray), analyses the
@@ -10,7 +10,8 @@ steps beside the paper's; and the claims table, where a claim whose premise fail
 "inconclusive — REASON", never "yes".
 
 Scales are data (``hetmarl/paper/scales/*.yaml``): ``smoke`` trains for seconds (the tests use
-it; its numbers mean nothing), ``quick`` fits a 2-core laptop, ``paper`` uses the paper's batch
+it; its numbers mean nothing), ``quick`` fits a 2-core laptop, ``cpu`` runs the paper's iteration counts where
+a run fits about two hours on 2 cores (resuming across sittings), ``paper`` uses the paper's batch
 sizes, seeds and iteration counts; a copy of one, changed, runs with ``--scale FILE.yaml``.
 """
 
@@ -31,8 +32,10 @@ from hetmarl.checkpoint import atomic_write_text
 from hetmarl.collection import num_envs_for
 from hetmarl.envs import spec_for
 from hetmarl.errors import HetmarlError
+from hetmarl.machine import cpu_name
 from hetmarl.paper.context import Context
 from hetmarl.paper.figures import FIGURES
+from hetmarl.paper.peer import peer_lines
 from hetmarl.paper.scales import load_scale
 from hetmarl.paper.settings import FIGURE_NOTES, PAPER_TRAINED, SCENARIO_NOTES
 from hetmarl.rundir import RunDir
@@ -63,7 +66,7 @@ def write_report(ctx: Context, wall: float) -> Path:
         f"# {title} — `{ctx.scale.name}` scale",
         "",
         f"Command: `{command}`  ",
-        f"Machine: {_cpu_name()}, {_cores()} cores, torch {torch.__version__}, Python {platform.python_version()}  ",
+        f"Machine: {cpu_name()}, {_cores()} cores, torch {torch.__version__}, Python {platform.python_version()}  ",
         f"Wall time of this command: {wall / 60:.1f} min. Training time of the {len(ctx.run_dirs)} runs it used: "
         f"{training_minutes(ctx.run_dirs):.1f} min in all (runs already in the runs directory are reused, not retrained)",
         "",
@@ -89,6 +92,17 @@ def write_report(ctx: Context, wall: float) -> Path:
         lines += [f"The `{ctx.scale.name}` scale ({ctx.scale.description}) checks the pipeline: its numbers are not judged.", ""]
     if ctx.notes:
         lines += ["## Notes", "", *(f"- {n}" for n in ctx.notes), ""]
+    peers = peer_lines(ctx.out.parent.parent, list(ctx.trained))
+    if peers:
+        lines += [
+            "## The peer on the same tasks",
+            "",
+            "BenchMARL's IPPO with its GNN model, trained side by side with hetmarl on the same scenario, kwargs, "
+            "frames per iteration and PPO settings (`benchmarks/vs_peer.py`):",
+            "",
+            *peers,
+            "",
+        ]
     lines += ["## Figures", ""]
     for caption, path in ctx.figures:
         lines += [f"**{caption}**", "", f"![{caption}]({path})", ""]
@@ -169,16 +183,6 @@ def training_minutes(run_dirs: list[Path]) -> float:
         rows = RunDir(d).metrics()
         total += rows[-1]["time/elapsed_s"] if rows else 0.0
     return total / 60
-
-
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return f"{line.split(':', 1)[1].strip()} ({platform.machine()})"
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def _cores() -> int:

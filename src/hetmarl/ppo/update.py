@@ -26,6 +26,7 @@ import torch
 
 from hetmarl.config import PPOConfig
 from hetmarl.errors import HetmarlError, NonFiniteError
+from hetmarl.machine import bf16_native
 from hetmarl.models.layers import AgentLinear
 from hetmarl.ppo import distributions as D
 from hetmarl.ppo.gae import gae
@@ -147,20 +148,10 @@ def ppo_loss(
 LossFn = Callable[[torch.nn.Module, Batch, PPOConfig, "float | torch.Tensor"], tuple[torch.Tensor, dict[str, torch.Tensor]]]
 
 
-def bf16_supported(device: torch.device) -> bool:
-    """Whether ``device`` computes bf16 natively (CUDA's bf16, or a CPU with AVX-512 BF16 or AMX).
-    Elsewhere autocast emulates it, which is slower than float32."""
-    if device.type == "cuda":
-        return torch.cuda.is_bf16_supported()
-    cpu = torch.cpu
-    checks = (getattr(cpu, "_is_avx512_bf16_supported", None), getattr(cpu, "_is_amx_tile_supported", None))
-    return any(check is not None and check() for check in checks)
-
-
 def make_loss_fn(precision: str, compile: bool, device: torch.device) -> LossFn:
     """The minibatch loss as ``train.precision`` and ``train.compile`` ask for it (README,
     Performance, has the measured effect of each)."""
-    bf16 = precision == "bf16" or (precision == "auto" and bf16_supported(device))
+    bf16 = precision == "bf16" or (precision == "auto" and bf16_native(device))
     loss: LossFn = functools.partial(ppo_loss, autocast=torch.bfloat16) if bf16 else ppo_loss
     if not compile:
         return loss
