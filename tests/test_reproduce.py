@@ -112,3 +112,22 @@ def test_the_command_line_offers_exactly_the_registered_figures_and_scales():
     name = next(a for a in reproduce_parser._actions if a.dest == "name")
     assert list(name.choices) == list(FIGURE_SCENARIOS)
     assert sorted(p.stem for p in SCALE_DIR.glob("*.yaml")) == sorted(SCALES)
+
+
+def test_reports_show_the_peers_side_by_side_result_of_their_scenarios(tmp_path):
+    from hetmarl.paper.peer import peer_lines
+
+    folder = tmp_path / "vs_peer" / "give_way-hetgppo-fast"
+    folder.mkdir(parents=True)
+    rows = ["side,seed,iteration,frames,reward_mean,success,elapsed_s"]
+    for seed in (0, 1):
+        for i in range(1, 9):
+            rows.append(f"hetmarl,{seed},{i},{i * 1000},{6.0 + seed},0.0,{i}")
+            rows.append(f"peer,{seed},{i},{i * 1000},{2.0 * i},{0.5 if i > 6 else 0.0},{i}")
+    (folder / "curves.csv").write_text("\n".join(rows) + "\n")
+    (tmp_path / "vs_peer" / "give_way-broken").mkdir()  # no curves.csv: left out
+    [line] = peer_lines(tmp_path, ["give_way", "het_mass"])
+    assert "`give_way-hetgppo-fast` (2 seeds, 8 iterations = 0.01 M frames)" in line
+    assert "hetmarl 6.50, BenchMARL 12.00" in line  # the last 5 iterations: peer 8..16, mean 12
+    assert "success hetmarl 0.00, peer 0.20" in line
+    assert peer_lines(tmp_path, ["joint_passage"]) == []

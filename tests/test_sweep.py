@@ -150,9 +150,27 @@ def test_rerun_skips_finished_runs_untouched(local_sweep):
 
 def test_finished_runs_of_another_config_are_refused(local_sweep):
     out, _, _ = local_sweep
-    changed = sweep_dict(set={**TINY_SET, "train.iterations": 3})
-    with pytest.raises(HetmarlError, match="train.iterations is 2 there and 3 in the sweep"):
+    changed = sweep_dict(set={**TINY_SET, "ppo.lr": 0.002})
+    with pytest.raises(HetmarlError, match="ppo.lr is 0.001 there and 0.002 in the sweep"):
         run_sweep(load_sweep(changed), out_dir=out)
+    shorter = sweep_dict(set={**TINY_SET, "train.iterations": 1})
+    with pytest.raises(HetmarlError, match="train.iterations is 2 there and 1 in the sweep"):
+        run_sweep(load_sweep(shorter), out_dir=out)
+
+
+def test_a_longer_sweep_extends_finished_runs(local_sweep, tmp_path):
+    src, outcomes, _ = local_sweep
+    out = tmp_path / "out"
+    shutil.copytree(src, out)
+    longer = sweep_dict(set={**TINY_SET, "train.iterations": 3})
+    again = run_sweep(load_sweep(longer), out_dir=out)
+    assert [(o.status, o.resumed, o.iterations) for o in again] == [("done", True, 3), ("done", True, 3)], [o.error for o in again]
+    for before, after in zip(outcomes, again):
+        rows = read_metrics(after.run_dir / "metrics.csv")
+        assert [r["iteration"] for r in rows] == [1, 2, 3]
+        # The first two iterations are the finished run's own, not trained again.
+        assert learned(rows[1]) == learned(read_metrics(before.run_dir / "metrics.csv")[1])
+        assert yaml.safe_load((after.run_dir / "config.yaml").read_text())["train"]["iterations"] == 3
 
 
 def test_interrupted_runs_resume_and_others_restart(local_sweep, tmp_path):

@@ -29,7 +29,7 @@ def add_commands(sub) -> None:
         "--scale",
         default="quick",
         metavar="|".join(SCALE_NAMES) + "|FILE.yaml",
-        help="smoke (seconds), quick (laptop), paper (full) or a scale file",
+        help="smoke (seconds), quick (laptop), cpu (hours on 2 cores, resumable), paper (full) or a scale file",
     )
     r.add_argument("--out", default="reproduce", help="output root (default reproduce/SCALE/NAME)")
     r.add_argument("--workers", type=int, help="local training processes (default: the usable cores)")

@@ -1,4 +1,4 @@
-"""Scales of ``hetmarl reproduce`` as data: ``paper/scales/{smoke,quick,paper}.yaml``.
+"""Scales of ``hetmarl reproduce`` as data: ``paper/scales/{smoke,quick,cpu,paper}.yaml``.
 
 A scale says how long each scenario trains, with how many seeds, and how much each analysis
 evaluates. The built-in files are meant to be read and copied: ``--scale FILE.yaml`` runs a

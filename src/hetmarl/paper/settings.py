@@ -19,7 +19,7 @@ SCENARIO_B_DEPLOYED = "give_way"
 PASSAGE_SIZE = "joint_passage_size"
 PASSAGE_PACKAGE = "joint_passage"
 
-SCALE_NAMES = ("smoke", "quick", "paper")
+SCALE_NAMES = ("smoke", "quick", "cpu", "paper")
 """The built-in scales, one ``scales/NAME.yaml`` each."""
 
 FIGURE_SCENARIOS: dict[str, tuple[str, ...]] = {

@@ -57,7 +57,7 @@ def run_one(run: RunSpec, out: str) -> RunOutcome:
         resumed = CheckpointDir(run_dir, keep=1).latest() is not None and config_difference(run_dir, cfg) is None
         try:
             if resumed:
-                result = train(resume=run_dir, progress=False)
+                result = train(resume=run_dir, progress=False, iterations=cfg.train.iterations)
             else:
                 result = train(cfg, out=run_dir, overwrite=True, progress=False)
         except TrainingInterrupted as stop:

@@ -227,7 +227,9 @@ def default_out_dir(spec: SweepSpec) -> Path:
 
 
 def config_difference(run_dir: Path, cfg: Config) -> str | None:
-    """The first key where run_dir/config.yaml differs from cfg (None: same config)."""
+    """The first key where run_dir/config.yaml differs from cfg (None: same config), except that
+    a run with fewer ``train.iterations`` than cfg is the same run, to be extended (a longer scale,
+    or a run continued in a later sitting, goes on from where it stopped)."""
     if not (run_dir / "config.yaml").is_file():
         return "it has no config.yaml"
     try:
@@ -236,6 +238,8 @@ def config_difference(run_dir: Path, cfg: Config) -> str | None:
         return f"its config.yaml is unreadable ({err})"
     ours = _flat(cfg.to_dict())
     for key in sorted(set(ours) | set(theirs)):
+        if key == "train.iterations" and theirs.get(key, 0) <= ours.get(key, 0):
+            continue
         if ours.get(key) != theirs.get(key):
             return f"{key} is {theirs.get(key)!r} there and {ours.get(key)!r} in the sweep"
     return None
@@ -268,6 +272,8 @@ def finished_outcome(run: RunSpec, run_dir: Path) -> RunOutcome | None:
         result = {}
     if diff:
         raise HetmarlError(f"{run_dir} holds a finished run unlike the sweep's: {diff}; give another --out or delete that directory")
+    if result.get("iterations", 0) < run.config().train.iterations:
+        return None  # finished at fewer iterations than the sweep asks for: it is extended
     metrics = {k: (math.nan if v is None else v) for k, v in result.get("metrics", {}).items()}
     return RunOutcome(
         run,

@@ -1,0 +1,21 @@
+# hetmarl reproduce NAME --scale cpu: the paper's iteration counts wherever one run fits in about
+# two hours on a 2-core machine (two runs at once, one thread each), and the largest count that
+# fits elsewhere. Runs longer than one sitting resume: a later invocation with the same --out
+# continues each run from its last checkpoint instead of starting it again.
+description: the paper's iteration counts where a run fits two hours on 2 cores
+preset: fast
+judged: true
+# One checkpoint (and the best) per run, small enough to commit beside config.yaml and metrics.csv.
+set:
+  train.keep_checkpoints: 1
+scenarios:
+  het_mass: {iterations: 300, seeds: [0]}            # the paper's 300; about 6 min a run
+  give_way_paper: {iterations: 300, seeds: [0]}      # Fig. 4's 300 (9 M frames); about 65 min a run
+  joint_passage_size: {iterations: 250, seeds: [0]}  # the paper's 800 do not fit: 26 s an iteration
+  give_way: {iterations: 200, seeds: [0]}            # Fig. 8's deployed team; 31 s an iteration
+  joint_passage: {iterations: 60, seeds: [0]}        # the paper's 1 000 do not fit: about 2 min an iteration
+training_noise: [0.0, 0.2]
+noise_levels: [0.0, 2.0, 9]
+episodes: 100
+deploy_runs: 10
+deploy_seconds: 60.0
