@@ -16,13 +16,11 @@ and the median update, and the ratio ahead / default of every round.
 from __future__ import annotations
 
 import argparse
-import platform
 import statistics
 import time
 
-import torch
-
 from hetmarl.collection import update_threads_for
+from hetmarl.machine import describe
 from hetmarl.presets import resolve_config
 from hetmarl.threads import usable_cores
 from hetmarl.train import Trainer
@@ -55,7 +53,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--set", nargs="*", default=[], help="config overrides of both settings")
     args = ap.parse_args()
-    print(f"machine: {platform.processor() or platform.machine()}, {usable_cores()} usable cores, torch {torch.__version__}")
+    print(f"machine: {describe()}")
     print(f"{args.scenario} ({args.preset} preset) {' '.join(args.set)}: {args.iterations} timed iterations per trainer")
     settings = {"default": [], "collect_ahead": ["train.collect_ahead=true"]}
     walls: dict[str, list[float]] = {name: [] for name in settings}

@@ -20,6 +20,7 @@ import torch
 
 from hetmarl.curriculum import Callback
 from hetmarl.envs import TeamEnv
+from hetmarl.machine import describe
 from hetmarl.presets import resolve_config
 from hetmarl.train import train
 
@@ -88,6 +89,7 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config overrides (e.g. to compare presets)")
     ap.add_argument("--update-threads", type=int, default=None, help="default: every usable core; give 1 when running two at once")
     args = ap.parse_args()
+    print(f"machine: {describe()}")
     torch.set_num_threads(1)
     for scenario in args.scenarios:
         for model in args.models:

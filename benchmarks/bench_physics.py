@@ -14,13 +14,13 @@ friction force (the work that is skipped: only worlds with friction have any).
 from __future__ import annotations
 
 import argparse
-import platform
 import statistics
 import time
 
 import torch
 
 from hetmarl.envs import SCENARIOS, TeamEnv
+from hetmarl.machine import describe
 from hetmarl.presets import resolve_config
 
 
@@ -41,7 +41,7 @@ def main() -> None:
     ap.add_argument("--set", nargs="*", default=[], help="config overrides (e.g. env.kwargs.n_agents=16)")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, 1 thread")
+    print(f"machine: {describe()}; 1 thread")
     for name in args.scenarios:
         cfg = resolve_config(name, overrides=args.set).env
         for n in args.envs:

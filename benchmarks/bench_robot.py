@@ -34,6 +34,7 @@ from hetmarl.deploy.local import free_port
 from hetmarl.deploy.plant import PlantSettings, run_plant
 from hetmarl.deploy.transport import Endpoints
 from hetmarl.deploy.world import SimWorld, world_config
+from hetmarl.machine import describe
 from hetmarl.presets import resolve_config
 from hetmarl.train import train
 
@@ -89,6 +90,7 @@ def main() -> None:
     p.add_argument("--ticks", type=int, default=400)
     p.add_argument("--repeats", type=int, default=5)
     args = p.parse_args()
+    print(f"machine: {describe()}")
     with tempfile.TemporaryDirectory(prefix="bench-robot-") as tmp:
         scratch = Path(tmp)
         run = args.run

@@ -19,12 +19,12 @@ it, without the exact speed-ups every TeamEnv applies (envs/physics.py; one proc
 from __future__ import annotations
 
 import argparse
-import platform
 import statistics
 import time
 
 import torch
 
+from hetmarl.machine import describe
 from hetmarl.presets import resolve_config
 from hetmarl.train import Trainer
 
@@ -43,7 +43,7 @@ def main() -> None:
     torch.set_num_threads(1)
     cfg = resolve_config(args.scenario, args.preset, overrides=[f"model.name={args.model}"])
     episode, batch = cfg.env.episode_steps, cfg.ppo.batch_size
-    print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, 1 thread per process")
+    print(f"machine: {describe()}; 1 thread per process")
     print(f"{args.scenario} ({args.preset} preset), {args.model}: {batch} frames per batch, episodes of {episode} steps")
     setups = {}
     if "unmodified" in args.physics and args.workers != [1]:

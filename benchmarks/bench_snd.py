@@ -19,6 +19,7 @@ import time
 
 import torch
 
+from hetmarl.machine import describe
 from hetmarl.models.diversity import snd, spread_sample
 from hetmarl.ppo import collect
 from hetmarl.presets import resolve_config
@@ -47,6 +48,7 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=1, help="training iterations timed per model")
     ap.add_argument("--set", nargs="*", default=[], help="config overrides")
     args = ap.parse_args()
+    print(f"machine: {describe()}")
 
     print(f"{platform.processor() or platform.machine()}, torch {torch.__version__}, {args.scenario}, preset {args.preset}")
     print("wall / CPU seconds; SND on the training subsample and on the whole batch, on train.threads threads")

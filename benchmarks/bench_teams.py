@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import time
 
 import torch
 
+from hetmarl.machine import describe
 from hetmarl.models.gnn import neighbourhood
 from hetmarl.presets import resolve_config
 from hetmarl.train import Trainer
@@ -75,7 +75,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     print(
-        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
+        f"machine: {describe()}, "
         f"load average {os.getloadavg()[0]:.1f} at the start"
     )
     first = trainer_for(args.sizes[0], "dense", args).cfg

@@ -23,6 +23,7 @@ import torch
 
 from hetmarl.envs import TeamEnv
 from hetmarl.evaluate import EVAL_SEED, load_run, policy_for
+from hetmarl.machine import describe
 from hetmarl.ppo import distributions as D
 
 
@@ -87,6 +88,7 @@ def main() -> None:
     ap.add_argument("--checkpoint", default="last")
     ap.add_argument("--envs", type=int, default=60)
     args = ap.parse_args()
+    print(f"machine: {describe()}")
     torch.set_num_threads(1)
     d = diagnose(args.run_dir, args.checkpoint, args.envs)
     print(f"{d['run']} {d['checkpoint']} (iteration {d['iteration']}): per-agent return {d['return']:.2f} (sampled actions)")

@@ -28,6 +28,7 @@ import copy
 import torch
 
 from hetmarl.evaluate import load_run
+from hetmarl.machine import describe
 from hetmarl.train import Trainer
 
 VARIANTS = {
@@ -64,6 +65,7 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=12)
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     args = ap.parse_args()
+    print(f"machine: {describe()}")
     _, state, path = load_run(args.run_dir, args.checkpoint)
     print(f"{args.run_dir} from {path.name} (iteration {state['iteration']}), {args.iterations} more iterations per variant")
     for name in args.variants:
