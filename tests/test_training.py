@@ -56,3 +56,37 @@ def test_give_way_iteration_logs_positional_reward_and_success(tmp_path):
     m = result.metrics
     assert m["rollout/episodes"] == 2 and 0.0 <= m["rollout/success"] <= 1.0
     assert "rollout/pos_rew" in m and "train/kl" in m and m["time/frames"] == 1000
+
+
+TINY_GIVE_WAY = ["env.max_steps=20", "ppo.batch_size=40", "ppo.minibatch_size=40", "ppo.epochs=1", "train.iterations=8"]
+
+
+def test_a_solved_task_stops_training_with_a_checkpoint(tmp_path):
+    from hetmarl.logger import read_metrics
+    from hetmarl.train import STOP_WINDOW
+
+    # Success 0 always reaches a threshold of 0: the run stops once STOP_WINDOW iterations reached it.
+    cfg = resolve_config("give_way", "fast", overrides=[*TINY_GIVE_WAY, "train.stop_at_success=0.0", "train.checkpoint_every=100"])
+    result = train(cfg, out=tmp_path / "run", tensorboard=False)
+    assert result.iterations == STOP_WINDOW < cfg.train.iterations
+    assert [r["iteration"] for r in read_metrics(result.run_dir / "metrics.csv")] == list(range(1, STOP_WINDOW + 1))
+    assert (result.run_dir / "checkpoints" / f"iter_{STOP_WINDOW:06d}.pt").is_file()  # saved where it stopped
+    # A threshold no untrained team reaches leaves the run to its full budget.
+    cfg = resolve_config("give_way", "fast", overrides=[*TINY_GIVE_WAY, "train.stop_at_success=1.0", "train.iterations=4"])
+    assert train(cfg, out=tmp_path / "full", tensorboard=False).iterations == 4
+
+
+@pytest.mark.parametrize("value", ["1.5", "-0.1", "true", "fast"])
+def test_stop_at_success_out_of_range_is_one_line(value):
+    from hetmarl.errors import HetmarlError
+
+    with pytest.raises(HetmarlError, match=r"train.stop_at_success(=.*\[0, 1\]| must be a number)"):
+        resolve_config("give_way", "fast", overrides=[f"train.stop_at_success={value}"])
+
+
+def test_stop_at_success_needs_a_success_signal():
+    from hetmarl.errors import HetmarlError
+
+    cfg = resolve_config("het_mass", "fast", overrides=["train.stop_at_success=0.9", "ppo.batch_size=200"])
+    with pytest.raises(HetmarlError, match="het_mass has none"):
+        Trainer(cfg)

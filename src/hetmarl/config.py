@@ -183,6 +183,10 @@ class TrainConfig:
     """Log ``hetero/snd`` (docs/heterogeneity.md) every N iterations, on up to 2 000 of the iteration's
     observations; 0: off, as it costs a forward pass per agent (about 10 ms for 2 agents,
     benchmarks/bench_snd.py) and a shared-parameter model's SND is 0 by definition."""
+    stop_at_success: float | None = None
+    """Stop early, with a checkpoint, once the training success rate of each of the last
+    ``STOP_WINDOW`` (3) iterations is at least this: the task is solved. None: train every
+    iteration. Only for scenarios with a success signal (``hetmarl scenarios``)."""
 
 
 @dataclass
@@ -258,6 +262,10 @@ class Config:
         _positive_int("train.keep_checkpoints", t.keep_checkpoints)
         _non_negative("train.checkpoint_seconds", t.checkpoint_seconds)
         _non_negative_int("train.snd_every", t.snd_every)
+        if t.stop_at_success is not None and (isinstance(t.stop_at_success, bool) or not isinstance(t.stop_at_success, (int, float))):
+            raise HetmarlError(f"train.stop_at_success={t.stop_at_success!r} is not valid; it must be a success rate in [0, 1], or null")
+        if t.stop_at_success is not None:
+            _in_unit("train.stop_at_success", t.stop_at_success)
         if t.wandb is not None and (not t.wandb.strip() or any(c in t.wandb for c in "/\\#?%:")):
             raise HetmarlError(f"train.wandb={t.wandb!r} is not a W&B project name: it must be non-empty, without / \\ # ? % :")
         return self

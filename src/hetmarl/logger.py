@@ -191,3 +191,16 @@ def _fmt(v) -> str:
     if isinstance(v, float):
         return "" if math.isnan(v) else repr(v)
     return str(v)
+
+
+def progress_bar(total: int, start: int, desc: str):
+    """The terminal progress bar of a training: iterations done of ``total``."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=start, desc=desc, unit="it", dynamic_ncols=True)
+
+
+def progress_postfix(m: dict[str, float]) -> str:
+    """The figures a progress bar shows after an iteration: frames/s, reward and success."""
+    success = "" if math.isnan(m["rollout/success"]) else f" success={m['rollout/success']:.2f}"
+    return f"fps={m['time/fps']:.0f} reward={m['rollout/reward_mean']:.3f}{success}"

@@ -34,7 +34,7 @@ from hetmarl.config import Config, TrainConfig
 from hetmarl.curriculum import Callback, build_curriculum
 from hetmarl.envs import EnvSignature, TeamEnv
 from hetmarl.errors import HetmarlError
-from hetmarl.logger import MetricsLogger
+from hetmarl.logger import MetricsLogger, progress_bar, progress_postfix
 from hetmarl.models import build_model
 from hetmarl.models.diversity import snd, spread_sample
 from hetmarl.ppo import EpisodeStats, NonFiniteError, make_batch, proximal, update
@@ -42,6 +42,10 @@ from hetmarl.ppo.update import kl_coefficients, make_loss_fn
 from hetmarl.presets import check_config
 from hetmarl.rundir import read_config
 from hetmarl.threads import sigint_deferred, torch_threads, usable_cores
+
+STOP_WINDOW = 3
+"""Iterations whose training success must all reach ``train.stop_at_success`` to stop early: one
+batch's success rate is noisy, three in a row say the task is solved."""
 
 SND_OBSERVATIONS = 2_000
 """Team observations of an iteration's rollout that ``hetero/snd`` is measured on: enough for a
@@ -89,6 +93,8 @@ class Trainer:
         self.update_threads = update_threads_for(cfg, usable_cores())
         shares = plan_shares(num_envs_for(cfg), cfg.train.collect_workers, self.device, cfg.train.collect_ahead)
         self.env = TeamEnv(cfg.env, shares[0], self.device, seed=cfg.train.seed)  # this process's share
+        if cfg.train.stop_at_success is not None and not self.env.has_success:
+            raise HetmarlError(f"train.stop_at_success needs a success signal, and {cfg.env.scenario} has none; unset it")
         torch.manual_seed(cfg.train.seed)
         self.model = build_model(cfg.model, self.env).to(self.device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.ppo.lr)
@@ -325,7 +331,7 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
     ckpts = CheckpointDir(run_dir, cfg.train.keep_checkpoints)
     resume_iteration = trainer.iteration if resumed else None
     logger = MetricsLogger(run_dir, resume_iteration, tensorboard=tensorboard, wandb=cfg.train.wandb, config=cfg.to_dict())
-    bar = _progress_bar(cfg, trainer.iteration) if progress else None
+    bar = progress_bar(cfg.train.iterations, trainer.iteration, f"{cfg.env.scenario}/{cfg.model.name}") if progress else None
     # The state to fall back on after Ctrl-C or a NaN: the last completed iteration (inside a
     # segment of ppo.rollout_steps too: its resume replays the segment's collections so far).
     snapshot = copy.deepcopy(trainer.state_dict())
@@ -334,16 +340,19 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
     previous_sigint = signal.getsignal(signal.SIGINT)
     if previous_sigint is None or previous_sigint is signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)  # e.g. started in the background
+    recent_success: list[float] = []
     try:
         while trainer.iteration < cfg.train.iterations:
             metrics = trainer.run_iteration()
+            recent_success = [*recent_success, metrics["rollout/success"]][-STOP_WINDOW:]
+            solved = _solved(cfg.train.stop_at_success, recent_success)
             is_best = metrics["rollout/reward_mean"] > trainer.best_reward
             trainer.best_reward = max(trainer.best_reward, metrics["rollout/reward_mean"])  # (NaN: not best)
             with sigint_deferred():  # a Ctrl-C here would leave a metrics row the fallback state lacks
                 logger.log(trainer.iteration, metrics)
                 snapshot = copy.deepcopy(trainer.state_dict())
             # Saving reads the snapshot only, so when it happens cannot change what is learned.
-            if _checkpoint_due(cfg.train, trainer.iteration, time.monotonic() - last_save):
+            if solved or _checkpoint_due(cfg.train, trainer.iteration, time.monotonic() - last_save):
                 ckpts.save(snapshot, is_best=is_best)
                 last_save = time.monotonic()
             elif is_best:
@@ -351,7 +360,9 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
             if bar is not None:
                 bar.update(1)
                 if not math.isnan(metrics["rollout/reward_mean"]):  # inside a round: keep the last round's
-                    bar.set_postfix_str(_postfix(metrics), refresh=False)
+                    bar.set_postfix_str(progress_postfix(metrics), refresh=False)
+            if solved:
+                break
     except KeyboardInterrupt:
         ckpts.save(snapshot, is_best=False)
         raise TrainingInterrupted(run_dir, snapshot["iteration"]) from None
@@ -372,18 +383,8 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
     return RunResult(run_dir, trainer.iteration, trainer.frames, metrics)
 
 
-def _progress_bar(cfg: Config, start: int):
-    from tqdm import tqdm
-
-    return tqdm(
-        total=cfg.train.iterations,
-        initial=start,
-        desc=f"{cfg.env.scenario}/{cfg.model.name}",
-        unit="it",
-        dynamic_ncols=True,
-    )
-
-
-def _postfix(m: dict[str, float]) -> str:
-    success = "" if math.isnan(m["rollout/success"]) else f" success={m['rollout/success']:.2f}"
-    return f"fps={m['time/fps']:.0f} reward={m['rollout/reward_mean']:.3f}{success}"
+def _solved(threshold: float | None, recent_success: list[float]) -> bool:
+    """Whether each of the last ``STOP_WINDOW`` iterations reached ``train.stop_at_success``."""
+    if threshold is None or len(recent_success) < STOP_WINDOW:
+        return False
+    return all(not math.isnan(s) and s >= threshold for s in recent_success)
