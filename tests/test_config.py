@@ -12,6 +12,9 @@ def test_paper_preset_has_the_appendix_values():
     p = cfg.ppo
     assert (p.batch_size, p.minibatch_size, p.epochs, p.lr, p.clip) == (60_000, 4_096, 40, 5e-5, 0.2)
     assert (p.gamma, p.gae_lambda, p.entropy_coeff, p.kl_coeff, p.kl_target) == (0.99, 0.9, 0.0, 0.01, 0.01)
+    assert (cfg.model.hidden, cfg.model.activation) == (128, "relu")  # the authors' model
+    fast = resolve_config("give_way", "fast").model
+    assert (fast.hidden, fast.activation) == (48, "tanh")  # the fast preset keeps the model defaults
 
 
 def test_scenario_defaults_then_overrides():

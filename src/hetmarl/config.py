@@ -64,8 +64,8 @@ class ModelConfig:
     name: str = "hetgppo"
     """Model family: gppo, hetgppo, ippo, gppo-index, mappo, dico (see ``hetmarl.models``)."""
     hidden: int = 48
-    """Width of every hidden layer. The paper's runs used 128; 48 solves its scenarios on a laptop
-    and keeps a paper-preset iteration under 14 s on 2 cores (64: about 18 s)."""
+    """Width of every hidden layer. The paper preset uses the authors' 128; 48 solves the paper's
+    scenarios at a fraction of the cost on a CPU (docs/performance.md)."""
     encoder_layers: int = 1
     """Layers of the observation encoder (observation -> z_i)."""
     message_layers: int = 1
