@@ -71,6 +71,11 @@ def test_a_solved_task_stops_training_with_a_checkpoint(tmp_path):
     assert result.iterations == STOP_WINDOW < cfg.train.iterations
     assert [r["iteration"] for r in read_metrics(result.run_dir / "metrics.csv")] == list(range(1, STOP_WINDOW + 1))
     assert (result.run_dir / "checkpoints" / f"iter_{STOP_WINDOW:06d}.pt").is_file()  # saved where it stopped
+    # Rollouts of half an episode end episodes every other iteration: those in between (success
+    # NaN) neither count nor break the run of solved iterations.
+    halves = [*TINY_GIVE_WAY, "ppo.rollout_steps=10", "ppo.batch_size=20", "ppo.minibatch_size=20", "train.stop_at_success=0.0"]
+    cfg = resolve_config("give_way", "fast", overrides=halves)
+    assert train(cfg, out=tmp_path / "halves", tensorboard=False).iterations == 2 * STOP_WINDOW
     # A threshold no untrained team reaches leaves the run to its full budget.
     cfg = resolve_config("give_way", "fast", overrides=[*TINY_GIVE_WAY, "train.stop_at_success=1.0", "train.iterations=4"])
     assert train(cfg, out=tmp_path / "full", tensorboard=False).iterations == 4

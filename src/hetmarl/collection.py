@@ -5,7 +5,7 @@ environments) and a part that grows with the number of environments. With
 ``train.collect_workers`` = W > 1 the environments are cut into W shares; this process simulates
 the first, and W - 1 worker processes (one core each) the others, all at once. They split the
 growing part and pay the fixed one side by side, so the gain grows with the environments per
-iteration and the cores (README, Performance, has the measured figures). Each worker keeps
+iteration and the cores (docs/performance.md has the measured figures). Each worker keeps
 its own TeamEnv and its own episodes in progress (the ``Carry`` of ``ppo.rollout_steps``), and
 receives the policy's weights every iteration, so every share acts with the policy being trained.
 The trainer concatenates the shares along the environment dimension and learns from them as

@@ -106,7 +106,7 @@ class PPOConfig:
     """Environment steps collected per iteration (rounded up to whole episodes)."""
     rollout_steps: int | None = None
     """Steps per env per iteration, a divisor of ``env.max_steps``, episodes going on across iterations
-    (README, Configuration); None: one whole episode. ``segment_episodes``: how many between resets."""
+    (docs/performance.md, Speed options); None: one whole episode. ``segment_episodes``: how many between resets."""
     segment_episodes: int = 1
     """With ``rollout_steps``: episodes per env between two seeded resets (each with a warm-up)."""
     minibatch_size: int = 4_096
@@ -148,8 +148,8 @@ class TrainConfig:
     """torch CPU threads while collecting (1 is fastest: simulator steps are many small ops)."""
     collect_workers: int = 1
     """Processes that collect each iteration's batch, each simulating a share of the environments
-    (this one included; CPU only). The gain grows with the environments per iteration: on 2 cores,
-    0.84-0.90 x a segment rollout's collection at 2, none for whole episodes (README, Performance).
+    (this one included; CPU only). The gain grows with the environments per iteration and is none
+    for whole episodes (docs/performance.md has the measured figures).
     Each share has its own seed: a run's numbers depend on it, and a resume keeps it (collection.py)."""
     collect_ahead: bool = False
     """Collect the next iteration's batch in worker processes while this iteration's update runs,
@@ -167,7 +167,7 @@ class TrainConfig:
     """The update's forward pass: fp32, bf16 (autocast; loss, gradients and Adam's state stay float32)
     or auto (bf16 where the hardware has it natively: AVX-512 BF16 / AMX, or CUDA)."""
     compile: bool = False
-    """torch.compile the update's minibatch loss (tens of seconds when a run starts; README, Performance)."""
+    """torch.compile the update's minibatch loss (it compiles for tens of seconds when a run starts; docs/performance.md)."""
     checkpoint_every: int = 10
     """Write a checkpoint every N iterations (and always at the end)."""
     keep_checkpoints: int = 3
@@ -185,7 +185,7 @@ class TrainConfig:
     benchmarks/bench_snd.py) and a shared-parameter model's SND is 0 by definition."""
     stop_at_success: float | None = None
     """Stop early, with a checkpoint, once the training success rate of each of the last
-    ``STOP_WINDOW`` (3) iterations is at least this: the task is solved. None: train every
+    ``STOP_WINDOW`` (3) iterations where episodes ended is at least this: the task is solved. None: train every
     iteration. Only for scenarios with a success signal (``hetmarl scenarios``)."""
 
 

@@ -344,7 +344,8 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
     try:
         while trainer.iteration < cfg.train.iterations:
             metrics = trainer.run_iteration()
-            recent_success = [*recent_success, metrics["rollout/success"]][-STOP_WINDOW:]
+            if not math.isnan(metrics["rollout/success"]):  # NaN: no episode ended in this iteration
+                recent_success = [*recent_success, metrics["rollout/success"]][-STOP_WINDOW:]
             solved = _solved(cfg.train.stop_at_success, recent_success)
             is_best = metrics["rollout/reward_mean"] > trainer.best_reward
             trainer.best_reward = max(trainer.best_reward, metrics["rollout/reward_mean"])  # (NaN: not best)
@@ -384,7 +385,8 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
 
 
 def _solved(threshold: float | None, recent_success: list[float]) -> bool:
-    """Whether each of the last ``STOP_WINDOW`` iterations reached ``train.stop_at_success``."""
+    """Whether each of the last ``STOP_WINDOW`` iterations where episodes ended reached
+    ``train.stop_at_success``."""
     if threshold is None or len(recent_success) < STOP_WINDOW:
         return False
-    return all(not math.isnan(s) and s >= threshold for s in recent_success)
+    return all(s >= threshold for s in recent_success)

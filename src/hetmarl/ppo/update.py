@@ -89,10 +89,9 @@ def proximal(rollout: Rollout, model: torch.nn.Module, cfg: PPOConfig, chunk: in
     keeps the gradient an estimate for the collected data.
 
     The advantages and value targets come from the current critic too (GAE over its values of
-    the rollout's observations and of ``bootstrap_obs``), as an on-policy update's would: with
-    the collector's one-update-old values, give_way seeds 0 and 2 needed 50 and more than 100
-    iterations where the on-policy runs needed 40 and 35; with the current critic's, 40 and 45
-    (docs/performance.md, fourth session)."""
+    the rollout's observations and of ``bootstrap_obs``), as an on-policy update's would: the
+    collector's values are one update old, and advantages from them lag the policy being trained
+    (docs/performance.md has the measured effect)."""
     T, E = rollout.rewards.shape[:2]
     obs = torch.cat([rollout.obs, rollout.bootstrap_obs]).flatten(0, 1)  # [(T + 1) E, A, obs_dim]
     model.eval()
