@@ -199,9 +199,10 @@ def summarise(args, pairs: dict[int, tuple[Curve, Curve]], out: Path) -> str:
     lines = [
         f"# hetmarl `{args.model}` against BenchMARL IPPO + GNN ({sharing} sharing) on {args.scenario}",
         "",
-        f"Command: `python benchmarks/vs_peer.py {' '.join(sys.argv[1:])}`",
+        f"Command: `python benchmarks/vs_peer.py {' '.join(a for a in sys.argv[1:] if a != '--summary-only')}`",
         f"Peer: {', '.join(PEER_PACKAGES)}, {PEER_TORCH}. Both sides one thread, run at the same time.",
-        f"Machine: {describe()}; products of the update's shape: float32 {gauge[0]:.0f} GFLOP/s, bf16 {gauge[1]:.0f} GFLOP/s.",
+        f"Machine: {describe()}; [4096, 48] products on one thread as this summary was written: "
+        f"float32 {gauge[0]:.0f} GFLOP/s, bf16 {gauge[1]:.0f} GFLOP/s.",
         f"Seeds {seeds}; each row: the mean over seeds and over its iterations of the batch's mean return per agent.",
         "",
         "| iterations | frames at the end | hetmarl return | peer return |" + (" hetmarl success | peer success |" if has_success else ""),
