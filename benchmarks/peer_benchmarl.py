@@ -138,6 +138,28 @@ class Recorder(Callback):
         self.collect_started = now
 
 
+def evaluate(experiment, spec: dict, path: Path) -> None:
+    """The final policy with mean actions and no observation noise over ``eval_rounds`` resets of
+    ``eval_envs`` environments, as ``hetmarl eval`` plays a run: mean return per agent and success."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    quiet = {**spec, "kwargs": {k: v for k, v in spec["kwargs"].items() if k != "obs_noise"}}
+    returns, successes = [], []
+    group = next(iter(experiment.group_map))
+    for r in range(spec["eval_rounds"]):
+        env = make_task(quiet).get_env_fun(spec["eval_envs"], True, 10_000 + r, "cpu")()
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            td = env.rollout(spec["max_steps"], policy=experiment.policy, auto_reset=True, break_when_any_done=False)
+        returns.append(td.get(("next", group, "reward")).squeeze(-1).sum(1).mean(-1))  # [E]
+        key = ("next", group, "info", "hetmarl_success")
+        if key in td.keys(include_nested=True, leaves_only=True):
+            successes.append((td.get(key).reshape(*td.batch_size, -1)[..., 0] > 0.5).any(1))
+        env.close()
+    result = {"episodes": spec["eval_rounds"] * spec["eval_envs"], "reward_mean": float(torch.cat(returns).mean())}
+    result["success"] = float(torch.cat(successes).float().mean()) if successes else None
+    path.write_text(json.dumps(result))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("spec", type=Path, help="the JSON spec vs_peer.py writes")
@@ -210,6 +232,7 @@ def main() -> int:
         callbacks=[recorder],
     )
     experiment.run()
+    evaluate(experiment, spec, args.out.with_suffix(".eval.json"))
     return 0
 
 

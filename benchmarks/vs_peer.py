@@ -46,6 +46,9 @@ ROOT = Path(__file__).resolve().parent.parent
 PEER_VENV = ROOT / ".peer"
 PEER_PACKAGES = ["benchmarl==1.5.2", "torchrl==0.11.1", "tensordict==0.11.0", "torch_geometric==2.8.1", "vmas==1.5.2"]
 PEER_TORCH = "torch==2.13.0"  # the CPU wheel hetmarl uses, so both sides run the same kernels
+EVAL_EPISODES = 200
+"""Episodes each side's final policy is evaluated on (mean actions, no observation noise), spread
+over the scenario's ``eval_rounds`` seeded resets as ``hetmarl eval`` spreads them."""
 
 
 def peer_python() -> Path:
@@ -137,6 +140,8 @@ def peer_spec(cfg, seed: int, share: bool) -> dict:
         "seed": seed,
         "threads": 1,
         "src": str(ROOT / "src"),
+        "eval_rounds": spec.eval_rounds,
+        "eval_envs": EVAL_EPISODES // spec.eval_rounds,
     }
 
 
@@ -166,7 +171,34 @@ def run_pair(args, seed: int, out: Path) -> tuple[Curve, Curve]:
                     p.wait()
     if any(codes):
         raise SystemExit(f"seed {seed}: a training failed (exit codes hetmarl {codes[0]}, peer {codes[1]}); see {out}/*-s{seed}.log")
+    evaluation = subprocess.run(
+        [sys.executable, "-m", "hetmarl", "eval", str(run_dir), "--episodes", str(EVAL_EPISODES), "--json"],
+        env=env,
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    (out / f"hetmarl-s{seed}.eval.json").write_text(evaluation.stdout.strip().splitlines()[-1])
     return read_hetmarl(run_dir), read_peer(peer_csv)
+
+
+def final_evaluations(out: Path, seeds: list[int]) -> list[str]:
+    """Lines comparing both sides' final policies (mean actions, no observation noise), where
+    both evaluations are on disk."""
+    pairs = []
+    for s in seeds:
+        paths = (out / f"hetmarl-s{s}.eval.json", out / f"peer-s{s}.eval.json")
+        if all(p.exists() for p in paths):
+            pairs.append((s, *(json.loads(p.read_text()) for p in paths)))
+    if not pairs:
+        return []
+    lines = ["", f"Final policies, mean actions, no observation noise, {EVAL_EPISODES} episodes each:"]
+    for s, h, p in pairs:
+        success = "" if h["success"] is None else f"; success hetmarl {h['success']:.2f}, peer {p['success']:.2f}"
+        lines.append(f"- seed {s}: return hetmarl {h['reward_mean']:.3f}, peer {p['reward_mean']:.3f}{success}")
+    ours, theirs = nanmean([h["reward_mean"] for _, h, _ in pairs]), nanmean([p["reward_mean"] for _, _, p in pairs])
+    lines.append(f"- mean over seeds: return hetmarl {ours:.3f}, peer {theirs:.3f}")
+    return lines
 
 
 def nanmean(values: list[float]) -> float:
@@ -235,6 +267,7 @@ def summarise(args, pairs: dict[int, tuple[Curve, Curve]], out: Path) -> str:
         ratios.append(th / tp if tp > 0 else math.nan)
         lines.append(f"- seed {s}: peer's final return {target:.3f}; reached by hetmarl at {th:.0f} s, by the peer at {tp:.0f} s")
     lines.append(f"Wall-time ratio to the peer's final return (median over seeds; NaN: hetmarl never reached it): {median(ratios):.2f}")
+    lines += final_evaluations(out, seeds)
     text = "\n".join(lines) + "\n"
     (out / "summary.md").write_text(text)
     with (out / "curves.csv").open("w", newline="") as f:
