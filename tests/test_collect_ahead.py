@@ -8,7 +8,7 @@ import torch
 
 from conftest import tiny_config
 from hetmarl.checkpoint import CheckpointDir, load_checkpoint
-from hetmarl.collection import plan_shares, update_threads_for
+from hetmarl.collection import iteration_seed, plan_shares, update_threads_for
 from hetmarl.envs import TeamEnv
 from hetmarl.errors import HetmarlError
 from hetmarl.logger import read_metrics
@@ -17,7 +17,7 @@ from hetmarl.ppo import collect, make_batch, proximal
 from hetmarl.ppo import distributions as D
 from hetmarl.ppo.rollout import collect_segment
 from hetmarl.ppo.update import ppo_loss
-from hetmarl.train import Trainer, TrainingInterrupted, iteration_seed, train
+from hetmarl.train import Trainer, TrainingInterrupted, train
 from test_checkpoint import InterruptAt, comparable
 from test_collection import KeepWorkers
 

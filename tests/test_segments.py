@@ -7,7 +7,7 @@ import torch
 
 from conftest import tiny_config
 from hetmarl.checkpoint import CheckpointDir, load_checkpoint
-from hetmarl.collection import num_envs_for
+from hetmarl.collection import iteration_seed, num_envs_for
 from hetmarl.curriculum import Callback
 from hetmarl.envs import TeamEnv
 from hetmarl.envs.scripted import scripted_give_way
@@ -16,7 +16,7 @@ from hetmarl.logger import read_metrics
 from hetmarl.models import build_model
 from hetmarl.ppo import Carry, collect, collect_segment, staggered_start
 from hetmarl.presets import resolve_config
-from hetmarl.train import Trainer, TrainingInterrupted, iteration_seed, train
+from hetmarl.train import Trainer, TrainingInterrupted, train
 from test_checkpoint import InterruptAt, comparable  # read_metrics gives one NaN object, so rows compare equal
 
 HALF = ["ppo.rollout_steps=100"]  # het_mass episodes are 200 steps: segments of 2 iterations

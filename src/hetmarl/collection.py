@@ -86,12 +86,25 @@ def share_sizes(num_envs: int, workers: int) -> list[int]:
     return [base + (w < extra) for w in range(workers)]
 
 
+def seed_hash(seed: int, offset: int) -> int:
+    """``seed * 1_000_003 + offset`` modulo the prime 2**31 - 1: the multiplicative hash every
+    derived seed (an iteration's, a share's) is taken from, a valid seed for torch and VMAS."""
+    return (seed * 1_000_003 + offset) % (2**31 - 1)
+
+
+def iteration_seed(seed: int, iteration: int) -> int:
+    """The seed of iteration ``iteration`` of a run seeded ``seed``: the simulator and the sampler
+    are seeded from it, so a resumed run replays that iteration exactly."""
+    return seed_hash(seed, iteration)
+
+
 def share_seed(seed: int, share: int) -> int:
     """The seed of share ``share`` in an iteration seeded ``seed``: the seed itself for share 0,
-    else a number far from every iteration's seed (a multiplicative hash of the pair)."""
+    else a number far from every iteration's seed (the share scaled by Knuth's multiplicative
+    constant 2_654_435_761, a prime near 2**32 / golden ratio, before the hash)."""
     if share == 0:
         return seed
-    return (seed * 1_000_003 + share * 2_654_435_761) % (2**31 - 1)
+    return seed_hash(seed, share * 2_654_435_761)
 
 
 def plan_shares(num_envs: int, workers: int, device: torch.device, ahead: bool = False) -> list[int]:

@@ -29,7 +29,16 @@ import torch
 import yaml
 
 from hetmarl.checkpoint import FORMAT_VERSION, CheckpointDir, atomic_write_text, load_checkpoint
-from hetmarl.collection import Collector, iteration_shape, num_envs_for, plan_shares, rollout_steps, segment_iterations, update_threads_for
+from hetmarl.collection import (
+    Collector,
+    iteration_seed,
+    iteration_shape,
+    num_envs_for,
+    plan_shares,
+    rollout_steps,
+    segment_iterations,
+    update_threads_for,
+)
 from hetmarl.config import Config, TrainConfig
 from hetmarl.curriculum import Callback, build_curriculum
 from hetmarl.envs import EnvSignature, TeamEnv
@@ -75,10 +84,6 @@ def resolve_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
-
-
-def iteration_seed(seed: int, iteration: int) -> int:
-    return (seed * 1_000_003 + iteration) % (2**31 - 1)
 
 
 def default_run_dir(cfg: Config) -> Path:
