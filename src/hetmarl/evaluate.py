@@ -74,10 +74,7 @@ def play(
     for env, model, round_seed in seeded_rounds(env_cfg, model_for, episodes, seed, device):
         generator = torch.Generator(device=env.device).manual_seed(round_seed)
         parts.append(collect(env, model, env_cfg.episode_steps, generator, deterministic=deterministic)[1])
-    successes = [p.success for p in parts if p.success is not None]
-    success = torch.cat(successes) if successes else None
-    extras = {k: torch.cat([p.extras[k] for p in parts]) for k in parts[0].extras}
-    return EpisodeStats(torch.cat([p.returns for p in parts]), success, extras)
+    return EpisodeStats.concat(parts)
 
 
 def evaluate(

@@ -64,7 +64,8 @@ class EpisodeStats:
 
     @staticmethod
     def concat(parts: list[EpisodeStats]) -> EpisodeStats:
-        """The episodes of several rollouts (the iterations of one segment) as one set."""
+        """The episodes of several rollouts of one scenario (a segment's iterations, a collection's
+        shares, an evaluation's rounds) as one set, in the order of ``parts``."""
         success = None if parts[0].success is None else torch.cat([p.success for p in parts if p.success is not None])
         return EpisodeStats(
             returns=torch.cat([p.returns for p in parts]),
