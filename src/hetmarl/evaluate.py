@@ -95,17 +95,17 @@ def evaluate(
     env_cfg = dataclasses.replace(cfg.env, obs_noise=obs_noise)
     with torch_threads(cfg.train.threads):  # the run's collection setting, not left behind for the caller
         stats = play(env_cfg, lambda env: policy_for(cfg, state, env), episodes, seed, deterministic, device)
-    returns = stats.returns.mean(-1)
+    summary = stats.summary()
     return {
         "run": str(run_dir),
         "checkpoint": path.name,
         "iteration": int(state["iteration"]),
         "scenario": cfg.env.scenario,
         "model": cfg.model.name,
-        "episodes": int(len(returns)),
+        "episodes": summary.episodes,
         "obs_noise": obs_noise,
         "deterministic": deterministic,
-        "reward_mean": float(returns.mean()),
-        "reward_std": float(returns.std()) if len(returns) > 1 else 0.0,
-        "success": float(stats.success.float().mean()) if stats.success is not None else None,
+        "reward_mean": summary.reward_mean,
+        "reward_std": summary.reward_std,
+        "success": summary.success,
     }

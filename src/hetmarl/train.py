@@ -219,12 +219,12 @@ class Trainer:
             return nan | {f"rollout/{k}": math.nan for k in (*spec.episode_metrics, *spec.success_metrics)}
         episodes = EpisodeStats.concat(self.round_episodes)
         self.round_episodes = []
-        returns = episodes.returns.mean(-1)  # per-agent return, averaged over agents
+        summary = episodes.summary()
         return {
-            "rollout/reward_mean": float(returns.mean()) if len(returns) else math.nan,
-            "rollout/reward_std": float(returns.std()) if len(returns) > 1 else 0.0,
-            "rollout/success": float(episodes.success.float().mean()) if episodes.success is not None else math.nan,
-            "rollout/episodes": float(len(returns)),
+            "rollout/reward_mean": summary.reward_mean,
+            "rollout/reward_std": summary.reward_std,
+            "rollout/success": math.nan if summary.success is None else summary.success,  # a CSV column: NaN, not empty
+            "rollout/episodes": float(summary.episodes),
             **{f"rollout/{k}": _episode_mean(v, episodes.success, k in self.env.spec.success_metrics) for k, v in episodes.extras.items()},
         }
 

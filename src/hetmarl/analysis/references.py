@@ -72,8 +72,8 @@ def _returns(env_cfg: EnvConfig, model_for, episodes: int, seed: int, device: st
 
     # Noise-free: the scale is what the team does on the task, not under noise.
     stats = play(dataclasses.replace(env_cfg, obs_noise=0.0, vel_noise=0.0), model_for, episodes, seed, True, device)
-    returns = stats.returns.mean(-1)
-    return float(returns.mean()), float(returns.std()) if len(returns) > 1 else 0.0
+    summary = stats.summary()
+    return summary.reward_mean, summary.reward_std
 
 
 def random_team_reward(env_cfg: EnvConfig, episodes: int, seed: int = EVAL_SEED, device: str = "cpu") -> tuple[float, float]:

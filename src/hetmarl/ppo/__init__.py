@@ -2,13 +2,14 @@
 
 from hetmarl.errors import NonFiniteError
 from hetmarl.ppo.gae import gae
-from hetmarl.ppo.rollout import Carry, EpisodeStats, Rollout, collect, collect_segment, staggered_start
+from hetmarl.ppo.rollout import Carry, EpisodeStats, EpisodeSummary, Rollout, collect, collect_segment, staggered_start
 from hetmarl.ppo.update import Batch, make_batch, proximal, update
 
 __all__ = [
     "Batch",
     "Carry",
     "EpisodeStats",
+    "EpisodeSummary",
     "NonFiniteError",
     "Rollout",
     "collect",

@@ -17,6 +17,7 @@ only the segment, holds early and late steps of episodes, as a whole-episode bat
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -53,6 +54,22 @@ class Rollout:
         return self.rewards.shape[0] * self.rewards.shape[1]
 
 
+@dataclass(frozen=True)
+class EpisodeSummary:
+    """What a set of episodes scored, on the per-agent return: an episode's return averaged over
+    its agents, the one number training logs and evaluation reports."""
+
+    reward_mean: float
+    """Mean per-agent return; NaN over no episodes."""
+    reward_std: float
+    """Standard deviation of the per-agent return across episodes (torch's, Bessel-corrected); 0
+    for fewer than two episodes, where it is undefined."""
+    success: float | None
+    """Fraction of the episodes that succeeded (NaN over no episodes); None when the scenario
+    defines no success."""
+    episodes: int
+
+
 @dataclass
 class EpisodeStats:
     returns: torch.Tensor
@@ -71,6 +88,16 @@ class EpisodeStats:
             returns=torch.cat([p.returns for p in parts]),
             success=success,
             extras={k: torch.cat([p.extras[k] for p in parts]) for k in parts[0].extras},
+        )
+
+    def summary(self) -> EpisodeSummary:
+        """Mean and spread of the per-agent return, and the success rate, over these episodes."""
+        returns = self.returns.mean(-1)
+        return EpisodeSummary(
+            reward_mean=float(returns.mean()) if len(returns) else math.nan,
+            reward_std=float(returns.std()) if len(returns) > 1 else 0.0,
+            success=float(self.success.float().mean()) if self.success is not None else None,
+            episodes=len(returns),
         )
 
 
