@@ -41,9 +41,9 @@ import math
 
 import torch
 from torch import nn
-from torch.func import functional_call
 
 from hetmarl.config import ModelConfig
+from hetmarl.models.diversity import copies_call
 from hetmarl.models.gnn import MessagePassing
 from hetmarl.models.layers import AgentMLP
 
@@ -95,16 +95,12 @@ class Deviations(nn.Module):
     def snd(self, nodes: torch.Tensor, pos: torch.Tensor, vel: torch.Tensor) -> torch.Tensor:
         """SND of the deviations: the mean over pairs i < j, observations and slots of
         ``|Delta^(i) - Delta^(j)|``, where ``Delta^(i)`` is the team whose every slot runs agent i's
-        networks (the team of copies of ``hetmarl.models.diversity``, so the two measures agree)."""
+        networks, built by ``hetmarl.models.diversity.copies_call`` as the policy's SND builds it."""
         n = self.n_agents
         if n < 2:
             return torch.zeros((), device=nodes.device)
         params = dict(self.named_parameters())  # every one of them is per agent
-        copies = []
-        for i in range(n):
-            idx = torch.full((n,), i, dtype=torch.long, device=nodes.device)
-            copies.append(functional_call(self, {k: p.index_select(0, idx) for k, p in params.items()}, (nodes, pos, vel)))
-        team = torch.stack(copies)  # [copies of i, N, A, act]
+        team = torch.stack([copies_call(self, params, i, n, nodes, pos, vel) for i in range(n)])  # [copies of i, N, A, act]
         i, j = torch.triu_indices(n, n, offset=1, device=nodes.device)
         return torch.linalg.vector_norm(team[i] - team[j], dim=-1).mean()
 

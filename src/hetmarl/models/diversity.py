@@ -19,6 +19,9 @@ through the index input, not their networks).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import torch
 from torch import nn
 from torch.func import functional_call
@@ -50,6 +53,14 @@ def per_agent_parameters(model: nn.Module) -> dict[str, torch.Tensor]:
     return found
 
 
+def copies_call(module: nn.Module, per_agent: Mapping[str, torch.Tensor], agent: int, n_agents: int, *inputs: torch.Tensor) -> Any:
+    """``module(*inputs)`` run as the team of copies of ``agent``: each per-agent parameter in
+    ``per_agent`` (``[A, ...]``, by ``named_parameters`` name) replaced by its row ``agent``
+    repeated ``n_agents`` times, one gather per parameter; the other parameters stay as they are."""
+    idx = torch.full((n_agents,), agent, dtype=torch.long, device=inputs[0].device)
+    return functional_call(module, {name: p.index_select(0, idx) for name, p in per_agent.items()}, inputs)
+
+
 def copies_policy(model: nn.Module, agent: int, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """(mean, std) ``[..., A, act]`` of the team whose every slot runs agent ``agent``'s networks
     on the team observations ``obs [..., A, obs_dim]``."""
@@ -58,8 +69,7 @@ def copies_policy(model: nn.Module, agent: int, obs: torch.Tensor) -> tuple[torc
         raise ValueError(f"agent {agent} is not in a team of {n}")
     per_agent = per_agent_parameters(model)
     if per_agent:
-        idx = torch.full((n,), agent, dtype=torch.long, device=obs.device)
-        mean, log_std, _ = functional_call(model, {name: p.index_select(0, idx) for name, p in per_agent.items()}, (obs,))
+        mean, log_std, _ = copies_call(model, per_agent, agent, n, obs)
     else:
         mean, log_std, _ = model(obs)
     return mean, log_std.exp()
