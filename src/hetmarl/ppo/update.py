@@ -206,11 +206,17 @@ def clip_gradients(per_agent: list[torch.nn.Parameter], shared: list[torch.nn.Pa
     return (agent_sq.sum() + shared_norm.pow(2)).sqrt()
 
 
+def flat_kl_coefficients(value: float | torch.Tensor) -> torch.Tensor:
+    """KL coefficients as they are kept and adapted: ``value`` (a number or a tensor of any shape)
+    as a flat, detached float64 tensor on the CPU. float64 keeps the x1.5 / x0.5 steps exact."""
+    return torch.as_tensor(value, dtype=torch.float64).detach().cpu().reshape(-1)
+
+
 def kl_coefficients(value: float | torch.Tensor, n: int) -> torch.Tensor:
     """``[n]`` float64 KL coefficients (n = 1 for a shared model, n_agents otherwise) from a number
     or a checkpoint's tensor; one value (a config, or a checkpoint from before per-agent
-    coefficients) is given to every agent. float64 keeps the x1.5 / x0.5 steps exact."""
-    coeff = torch.as_tensor(value, dtype=torch.float64).detach().cpu().reshape(-1)
+    coefficients) is given to every agent."""
+    coeff = flat_kl_coefficients(value)
     if coeff.numel() == 1:
         return coeff.expand(n).clone()
     if coeff.numel() != n:
@@ -240,9 +246,10 @@ def update(
     observations after its gradient step (dico's running SND estimate follows the networks).
     ``loss_fn``: ``ppo_loss``, or the bf16 / compiled form of it from ``make_loss_fn``.
     """
-    coeff = torch.as_tensor(kl_coeff, dtype=torch.float64).detach().cpu().reshape(-1)
+    coeff = flat_kl_coefficients(kl_coeff)
     per_agent_kl = coeff.numel() > 1
-    # The team's coefficient enters the loss as the plain number it always was (same numbers).
+    # A team coefficient enters the loss as a Python number (ppo_loss's scalar path); per-agent
+    # ones as a float32 tensor on the batch's device.
     loss_coeff = coeff.to(batch.obs.device, torch.float32) if per_agent_kl else float(coeff[0])
     per_agent, shared = split_parameters(model)
     n = len(batch)
@@ -271,7 +278,7 @@ def update(
             steps += 1
     means = {k: float(v) / steps for k, v in totals.items()}
     means["kl_coeff"] = float(coeff.mean())
-    # Each coefficient follows its own agent's KL; the team's one follows the mean KL, as it did.
+    # Each coefficient follows its own agent's KL; a team coefficient follows the minibatches' mean KL.
     kl = kl_agents.double().cpu() / steps if per_agent_kl else torch.tensor([means["kl"]], dtype=torch.float64)
     means["explained_variance"] = explained_variance(batch, model)
     return adapt_kl_coeff(coeff, kl, cfg.kl_target), means
