@@ -18,7 +18,6 @@ import argparse
 import json
 import statistics
 import sys
-import threading
 import time
 from collections import defaultdict
 from dataclasses import asdict, dataclass, field
@@ -26,6 +25,7 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING
 
 from hetmarl.deploy import wire
+from hetmarl.deploy.inbox import Inbox
 from hetmarl.deploy.stopping import Stop, run_as_module, stop_on_signals
 from hetmarl.deploy.transport import PLANT_LISTEN, Endpoints, Transport, add_transport_arguments, check_team, endpoints_from, open_transport
 from hetmarl.errors import HetmarlError
@@ -33,7 +33,6 @@ from hetmarl.errors import HetmarlError
 if TYPE_CHECKING:
     from hetmarl.deploy.world import SimWorld
 
-SLICE = 0.1  # the longest a wait sleeps before looking at the stop flag again
 SLACK = 0.1  # share of a tick the plant may start it late before it shifts its clock
 
 
@@ -69,23 +68,20 @@ class PlantSettings:
         return self
 
 
-class ActionBox:
+class ActionBox(Inbox):
     """The robots' actions and presence, as the zenoh callbacks deliver them."""
 
     def __init__(self, n: int):
-        self.n = n
-        self.cond = threading.Condition()
+        super().__init__(n)
         self.actions: dict[int, dict[int, tuple[wire.Action, float]]] = defaultdict(dict)
         self.alive: set[int] = set()
         self.ready: set[int] = set()
         self.collected = -1
-        self.late = self.malformed = 0
+        self.late = 0
 
     def on_act(self, _key: str, payload: bytes) -> None:
-        try:
-            a = wire.decode_act(payload)
-        except wire.WireError:
-            self.malformed += 1
+        a = self.decoded(wire.decode_act, payload)
+        if a is None:
             return
         with self.cond:
             if a.tick <= self.collected:
@@ -94,35 +90,17 @@ class ActionBox:
                 self.actions[a.tick][a.robot] = (a, time.perf_counter())
                 self.cond.notify_all()
 
-    def presence(self, which: set[int]):
-        def on_change(key: str, present: bool) -> None:
-            try:
-                j = wire.robot_of(key)
-            except wire.WireError:
-                return
-            with self.cond:
-                if 0 <= j < self.n:
-                    (which.add if present else which.discard)(j)
-                self.cond.notify_all()
-
-        return on_change
-
     def wait_ready(self, seconds: float, stop: Stop) -> list[int]:
         """Wait for every robot's ready token; returns those still missing."""
         until = time.perf_counter() + seconds
         with self.cond:
-            while not stop.requested and len(self.ready) < self.n and time.perf_counter() < until:
-                self.cond.wait(min(SLICE, max(until - time.perf_counter(), 0)))
+            self.wait_until(lambda: len(self.ready) >= self.n, until, stop)
             return sorted(set(range(self.n)) - self.ready)
 
     def collect(self, tick: int, until: float, stop: Stop) -> dict[int, tuple[wire.Action, float]]:
         """The actions for ``tick`` in by ``until``; sooner once every live robot has answered."""
-        with self.cond:
-            while not stop.requested and not self.alive <= self.actions[tick].keys():
-                left = until - time.perf_counter()
-                if left <= 0:
-                    break
-                self.cond.wait(min(left, SLICE))
+        with self.cond:  # held from the wait to the cut-off, so an action is either collected or late
+            self.wait_until(lambda: self.alive <= self.actions[tick].keys(), until, stop)
             got = dict(self.actions[tick])
             self.collected = tick
             for t in [t for t in self.actions if t <= tick]:

@@ -23,15 +23,16 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import threading
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from hetmarl.deploy import wire
+from hetmarl.deploy.inbox import Inbox
 from hetmarl.deploy.runtime import Robot, in_range, load_robot, stack_received
 from hetmarl.deploy.stopping import Stop, run_as_module, stop_on_signals
 from hetmarl.deploy.transport import (
@@ -48,7 +49,6 @@ from hetmarl.errors import HetmarlError
 
 HELLO_EVERY = 0.05  # seconds between hellos before tick 0
 LOST_MEMORY = 20  # ticks for which a dropped sender's late message is still recognised as dropped
-SLICE = 0.1  # the longest a wait sleeps before looking at the stop flag again
 
 
 @dataclass
@@ -80,12 +80,17 @@ class RobotSettings:
         return self.deadline if self.deadline is not None else 0.5 / self.rate
 
 
-class Inbox:
+def hello_or_message(payload: bytes) -> int | wire.Message:
+    """A payload on a message key: a hello's sender, or a tick's message."""
+    return wire.decode_hello(payload) if wire.kind_of(payload) == wire.HELLO else wire.decode_msg(payload)
+
+
+class RobotInbox(Inbox):
     """What the zenoh callbacks (other threads) hand to the robot's loop, behind one condition."""
 
     def __init__(self, me: int, n: int):
-        self.me, self.n = me, n
-        self.cond = threading.Condition()
+        super().__init__(n)
+        self.me = me
         self.obs: wire.Observation | None = None
         self.arrived = 0.0
         self.messages: dict[int, dict[int, np.ndarray]] = defaultdict(dict)
@@ -94,13 +99,11 @@ class Inbox:
         self.acted = -1  # the last tick acted on
         self.lost_at: dict[int, set[int]] = {}  # recent ticks' dropped senders: their late messages are no news
         self.ended = False
-        self.skipped = self.late = self.malformed = 0
+        self.skipped = self.late = 0
 
     def on_obs(self, _key: str, payload: bytes) -> None:
-        try:
-            obs = wire.decode_obs(payload)
-        except wire.WireError:
-            self.malformed += 1
+        obs = self.decoded(wire.decode_obs, payload)
+        if obs is None:
             return
         with self.cond:
             if obs.tick <= self.acted:
@@ -116,15 +119,10 @@ class Inbox:
             self.cond.notify_all()
 
     def on_msg(self, _key: str, payload: bytes) -> None:
-        try:
-            if wire.kind_of(payload) == wire.HELLO:
-                sender, tick, message = wire.decode_hello(payload), None, None
-            else:
-                m = wire.decode_msg(payload)
-                sender, tick, message = m.robot, m.tick, m.message
-        except wire.WireError:
-            self.malformed += 1
+        got = self.decoded(hello_or_message, payload)
+        if got is None:
             return
+        sender, tick, message = (got, None, None) if isinstance(got, int) else (got.robot, got.tick, got.message)
         if sender == self.me or not 0 <= sender < self.n:
             return
         with self.cond:
@@ -136,34 +134,16 @@ class Inbox:
                     self.messages[tick][sender] = message
             self.cond.notify_all()
 
-    def on_alive(self, key: str, present: bool) -> None:
-        try:
-            j = wire.robot_of(key)
-        except wire.WireError:
-            return
-        with self.cond:
-            if 0 <= j < self.n:
-                (self.alive.add if present else self.alive.discard)(j)
-            self.cond.notify_all()
-
     def on_control(self, _key: str, payload: bytes) -> None:
-        try:
-            wire.decode_end(payload)
-        except wire.WireError:
-            self.malformed += 1
+        if self.decoded(wire.decode_end, payload) is None:
             return
         with self.cond:
             self.ended = True
             self.cond.notify_all()
 
-    def wait_for(self, done, until: float, stop: Stop) -> None:
+    def wait_for(self, done: Callable[[], bool], until: float, stop: Stop) -> None:
         """Sleep until ``done()`` (checked under the lock), the run ends, a stop, or ``until``."""
-        with self.cond:
-            while not done() and not self.ended and not stop.requested:
-                left = until - time.perf_counter()
-                if left <= 0:
-                    return
-                self.cond.wait(min(left, SLICE))
+        self.wait_until(lambda: done() or self.ended, until, stop)
 
     def take_obs(self) -> tuple[wire.Observation, float] | None:
         with self.cond:
@@ -198,7 +178,7 @@ class RobotLoop:
         self.i, self.n = settings.agent, manifest["n_agents"]
         self.obs_dim = manifest["observation"]["obs_dim"]
         self.keys = wire.Keys(settings.team)
-        self.inbox = Inbox(self.i, self.n)
+        self.inbox = RobotInbox(self.i, self.n)
         self.twist = None
         if settings.cmd_vel is not None:
             from hetmarl.deploy.ros2 import TwistPublisher
@@ -214,7 +194,7 @@ class RobotLoop:
         t.subscribe(self.keys.obs(self.i), inbox.on_obs)
         t.subscribe(self.keys.msg("*"), inbox.on_msg)
         t.subscribe(self.keys.control, inbox.on_control)
-        t.watch(self.keys.alive("*"), inbox.on_alive)
+        t.watch(self.keys.alive("*"), inbox.presence(inbox.alive))
         t.announce(self.keys.alive(self.i))  # after the subscriptions: a peer that sees it can reach us
         others = set(range(self.n)) - {self.i}
         give_up = time.perf_counter() + self.s.wait
