@@ -5,6 +5,12 @@ conditions are a **stand-in** — a control delay (``dt_delay`` steps of 50 ms, 
 kwarg) and U(-s, s) noise on the velocity estimates (``env.vel_noise``), on top of the VMAS
 velocity controller the policies always run through — not a model of the paper's robots.
 
+The delay is the simulator's: ``dt_delay`` is a queue of null actions in give_way's
+``process_action``, holding each action after VMAS has clamped it. ``hetmarl sim-plant``
+(``deploy.world.SimWorld``) delays by a mechanism of its own: a queue in the plant, on the actions
+as the robots send them, for any scenario, and it adds message drop. Both hold each action
+``delay_steps`` steps and start from zeros.
+
 Task completion over time is the authors' measure (their plotting script), on x only with
 thresholds at ±2:
 

@@ -1,12 +1,14 @@
-"""The simulated world a sim-plant runs: one VMAS world, and the real conditions of Fig. 8.
+"""The simulated world a sim-plant runs: one VMAS world, and real-like conditions on it.
 
 ``SimWorld`` is the plant minus the transport, so that the in-process reference of the tests and
-the benchmark steps exactly what ``hetmarl sim-plant`` steps. The conditions, as
-``hetmarl deploy`` (``analysis.deployment``) models them:
+the benchmark steps exactly what ``hetmarl sim-plant`` steps. Its conditions are those of
+``hetmarl deploy`` (``analysis.deployment``, Fig. 8) plus message drop, but its delay is a
+mechanism of its own: ``analysis.deployment`` delays with give_way's ``dt_delay`` kwarg, a queue
+inside the scenario, where this world keeps the queue itself:
 
 * ``delay`` STEPS: the action computed for tick t is applied at tick t + STEPS; before that the
-  robot gets zero, the same FIFO of null actions as give_way's ``dt_delay`` kwarg, but applied by
-  the plant, so that it works for every scenario;
+  robot gets zero. The plant's queue (``SimWorld.queue``) holds the actions as the robots sent
+  them, before TeamEnv and VMAS process them, so that it works for every scenario;
 * ``vel_noise`` S: U(-S, S) on the velocity in each observation (``env.vel_noise``, TeamEnv's own,
   seeded with the world);
 * ``drop`` P: each robot loses each other robot's message of a tick with probability P,
