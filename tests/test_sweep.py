@@ -1,5 +1,6 @@
 """Sweeps: expansion and validation, then real (tiny) trainings on worker processes and on Ray."""
 
+import csv
 import json
 import os
 import re
@@ -136,6 +137,8 @@ def test_local_sweep_trains_every_run(local_sweep):
     rows = (out / "summary.csv").read_text().splitlines()
     assert rows[0].startswith("run_id,status,seed,model.name,iterations") and len(rows) == 3
     assert all(",done,0," in r for r in rows[1:])
+    parsed = list(csv.DictReader(rows))
+    assert [r["run_dir"] for r in parsed] == [o.run_id for o in outcomes]  # relative to the summary: no machine paths
     assert load_sweep(out / "sweep.yaml") == load_sweep(sweep_dict())  # the record reads back as the sweep
 
 

@@ -7,6 +7,7 @@ import csv
 import io
 import json
 import math
+import os
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
@@ -58,14 +59,16 @@ def run_sweep(
             outcomes[outcome.run_id] = outcome
             report(outcome)
     ordered = [outcomes[r.run_id] for r in runs]
-    atomic_write_text(out / "summary.csv", summary_csv(spec, ordered))
+    atomic_write_text(out / "summary.csv", summary_csv(spec, ordered, out))
     return ordered
 
 
 SUMMARY_METRICS = ("rollout/reward_mean", "rollout/reward_std", "rollout/success", "time/elapsed_s")
 
 
-def summary_csv(spec: SweepSpec, outcomes: Iterable[RunOutcome]) -> str:
+def summary_csv(spec: SweepSpec, outcomes: Iterable[RunOutcome], out: Path | None = None) -> str:
+    """One row per run. ``run_dir`` is relative to ``out``, the folder the summary is written to,
+    so that a summary names no machine's paths and stays right when the folder moves."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     metric_columns = [m.split("/")[1] for m in SUMMARY_METRICS]
@@ -73,5 +76,6 @@ def summary_csv(spec: SweepSpec, outcomes: Iterable[RunOutcome]) -> str:
     for o in outcomes:
         metrics = ["" if math.isnan(o.metrics.get(m, math.nan)) else o.metrics[m] for m in SUMMARY_METRICS]
         params = [json.dumps(v) if not isinstance(v, str) else v for v in o.run.params.values()]
-        w.writerow([o.run_id, o.status, o.run.seed, *params, o.iterations, o.frames, *metrics, o.error or "", o.run_dir])
+        run_dir = os.path.relpath(o.run_dir, out) if out is not None else o.run_dir
+        w.writerow([o.run_id, o.status, o.run.seed, *params, o.iterations, o.frames, *metrics, o.error or "", run_dir])
     return buf.getvalue()
