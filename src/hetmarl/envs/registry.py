@@ -65,7 +65,9 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             name="het_mass",
             paper="Scenario A (Fig. 3): two masses on a line, the light one should push",
             max_steps=200,
-            eval_rounds=10,
+            # Its masses are drawn once per reset for the whole batch, and the return depends on
+            # the draw: an evaluation needs many draws (docs/results/long_runs_het_mass.md).
+            eval_rounds=100,
             fast={"ppo.batch_size": 12_000, "ppo.minibatch_size": 4_000, "ppo.epochs": 8, "train.iterations": 40},
         ),
         ScenarioSpec(
