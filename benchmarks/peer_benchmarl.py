@@ -99,7 +99,7 @@ class Recorder(Callback):
         self.path = path
         self.iteration, self.frames = 0, 0
         self.row: list = []
-        self.started = self.collect_started = time.perf_counter()
+        self.collect_started = time.perf_counter()
 
     def __getstate__(self):  # BenchMARL pickles its callbacks with the experiment's config
         return {"path": self.path}
