@@ -84,6 +84,12 @@ def test_scenarios_lists_paper_defaults(capsys):
     for name in ("het_mass", "give_way", "joint_passage_size", "joint_passage"):
         assert name in out
     assert "500" in out and "goal_reached" in out
+    # Each built-in scenario's fast budget is listed: quick.yaml and the README point here for it.
+    from hetmarl.envs import SCENARIOS
+
+    rows = {line.split()[0]: line.split() for line in out.splitlines()[1:] if line[:1].strip()}
+    for name, spec in SCENARIOS.items():
+        assert rows[name][3] == str(spec.fast["train.iterations"]), name
 
 
 @pytest.mark.parametrize(

@@ -90,13 +90,16 @@ def _render(args) -> int:
 def _scenarios(args) -> int:
     from hetmarl.envs import SCENARIOS
 
-    print(f"{'scenario':<20} {'steps':>5}  {'obs noise':>9}  {'success':<12} kwargs / paper")
+    # "fast it.": the scenario's training budget under the fast preset, the iterations that
+    # `hetmarl train` and the quick scale of `hetmarl reproduce` run.
+    print(f"{'scenario':<20} {'steps':>5}  {'obs noise':>9}  {'fast it.':>8}  {'success':<12} kwargs / paper")
     for s in SCENARIOS.values():
         kwargs = ", ".join(f"{k}={v}" for k, v in s.kwargs.items()) or "-"
-        print(f"{s.name:<20} {s.max_steps:>5}  {s.obs_noise:>9}  {s.success or '-':<12} {kwargs}")
-        print(f"{'':<52}{s.paper}")
+        budget = s.fast.get("train.iterations", "-")
+        print(f"{s.name:<20} {s.max_steps:>5}  {s.obs_noise:>9}  {budget:>8}  {s.success or '-':<12} {kwargs}")
+        print(f"{'':<62}{s.paper}")
         for line in s.departures:
-            print(f"{'':<52}- {line}")
+            print(f"{'':<62}- {line}")
     print("\nAny other VMAS scenario trains too (episode length 200 unless env.max_steps is set).")
     return 0
 
