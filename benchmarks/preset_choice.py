@@ -113,7 +113,7 @@ def summarise(args, curves: dict[str, Curve], out: Path) -> str:
         "training time (collection and updates).",
         "",
         "| variant | preset and keys | iterations | frames | seconds |"
-        + (f" success ≥ {args.success} held from (iteration, frames, seconds) |" if has_success else "")
+        + (f" success ≥ {args.success} {WINDOW} iterations in a row, by (iteration, frames, seconds) |" if has_success else "")
         + " final evaluation |",
         "|---|---|---|---|---|" + ("---|" if has_success else "") + "---|",
     ]

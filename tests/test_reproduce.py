@@ -131,3 +131,22 @@ def test_reports_show_the_peers_side_by_side_result_of_their_scenarios(tmp_path)
     assert "hetmarl 6.50, BenchMARL 12.00" in line  # the last 5 iterations: peer 8..16, mean 12
     assert "success hetmarl 0.00, peer 0.20" in line
     assert peer_lines(tmp_path, ["joint_passage"]) == []
+
+
+def test_reports_show_other_presets_on_their_scenarios(tmp_path):
+    from hetmarl.paper.preset_comparison import preset_lines
+
+    folder = tmp_path / "presets" / "give_way_paper-hetgppo"
+    folder.mkdir(parents=True)
+    rows = ["variant,iteration,frames,reward_mean,success,elapsed_s"]
+    fast = [0.0, 0.5, 0.95, 0.8, 0.9, 0.92, 0.97]  # 0.8 breaks the first run of three: held at 7
+    for i, s in enumerate(fast, 1):
+        rows.append(f"fast,{i},{i * 30000},1.0,{s},{i * 6.5}")
+    for i in range(1, 4):
+        rows.append(f"paper,{i},{i * 60000},1.0,nan,{i * 70.0}")  # no episode ended: never held
+    (folder / "curves.csv").write_text("\n".join(rows) + "\n")
+    (tmp_path / "presets" / "give_way_paper-broken").mkdir()  # no curves.csv: left out
+    [line] = preset_lines(tmp_path, ["give_way_paper", "het_mass"])
+    assert "fast at iteration 7 (0.21 M frames, 46 s)" in line
+    assert "paper not within 3 iterations (0.18 M frames, 210 s)" in line
+    assert preset_lines(tmp_path, ["give_way"]) == []

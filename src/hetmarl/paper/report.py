@@ -36,6 +36,7 @@ from hetmarl.machine import cpu_name
 from hetmarl.paper.context import Context
 from hetmarl.paper.figures import FIGURES
 from hetmarl.paper.peer import peer_lines
+from hetmarl.paper.preset_comparison import preset_lines
 from hetmarl.paper.scales import load_scale
 from hetmarl.paper.settings import FIGURE_NOTES, PAPER_TRAINED, SCENARIO_NOTES
 from hetmarl.rundir import RunDir
@@ -101,6 +102,18 @@ def write_report(ctx: Context, wall: float) -> Path:
             "frames per iteration and PPO settings (`benchmarks/vs_peer.py`):",
             "",
             *peers,
+            "",
+        ]
+    presets = preset_lines(ctx.out.parent.parent, list(ctx.trained))
+    if presets:
+        lines += [
+            "## Other presets on the same tasks",
+            "",
+            "The same scenario and model trained with other presets side by side, two at a time, one thread each "
+            "(`benchmarks/preset_choice.py`): when each batch's success first held the threshold, in iterations, "
+            "frames and training seconds.",
+            "",
+            *presets,
             "",
         ]
     lines += ["## Figures", ""]
