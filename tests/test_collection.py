@@ -116,3 +116,46 @@ def test_more_collection_workers_than_environments_is_one_line_and_nothing_writt
     assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert "train.collect_workers=9" in err and "4 environments" in err
     assert not out.exists()
+
+
+def start_worker(parent: int):
+    """A collection worker as ``Worker`` starts one, on a socket whose other end is this test's;
+    ``parent`` is the trainer's pid it is told."""
+    import os
+    import socket
+    import subprocess
+    import sys
+    from multiprocessing.connection import Connection
+
+    ours, theirs = socket.socketpair()
+    argv = [sys.executable, "-m", "hetmarl.collection_worker", str(theirs.fileno()), str(parent)]
+    proc = subprocess.Popen(argv, pass_fds=[theirs.fileno()], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ))
+    theirs.close()
+    return proc, Connection(ours.detach())
+
+
+@pytest.mark.parametrize("when", ["before its setup", "while it builds its share"])
+def test_a_worker_whose_trainer_is_gone_exits_quietly(when):
+    import os
+
+    from hetmarl.collection_worker import pack
+
+    proc, conn = start_worker(os.getpid())
+    if when == "while it builds its share":
+        conn.send_bytes(pack({"config": tiny_config().to_dict(), "num_envs": 4, "seed": 0}))
+    conn.close()  # the trainer's end goes as it goes when the trainer is killed
+    try:
+        out, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert (proc.returncode, out, err) == (0, "", "")
+
+
+def test_a_worker_whose_parent_is_no_longer_its_trainer_exits_quietly_while_it_waits():
+    proc, conn = start_worker(1)  # told of another trainer: its parent (this test) is already "not the trainer"
+    try:
+        out, err = proc.communicate(timeout=120)  # the socket stays open: only the watch can end it
+    finally:
+        proc.kill()
+        conn.close()
+    assert (proc.returncode, out, err) == (0, "", "")

@@ -8,8 +8,10 @@ them and joins their rollouts).
 
 Messages travel as ``torch.save`` bytes over a socket and are read back with ``weights_only``: no
 shared memory, nothing but tensors, numbers and strings. A worker ignores Ctrl-C (the trainer
-saves and stops it) and exits when the trainer closes it, or when the trainer's end of the socket
-closes because the trainer has gone.
+saves and stops it) and exits when the trainer closes it. A worker whose trainer has gone, at any
+moment of its life (starting, collecting, replying), exits quietly with status 0: it sees the
+socket close, or a write to it fail, or (while it is busy collecting) that its parent process is
+no longer the trainer that started it.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
+import time
 from dataclasses import fields
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -73,7 +77,7 @@ class Worker:
         package_root = str(Path(__file__).resolve().parents[1])  # found by the worker as it is found here
         env = os.environ | {"PYTHONPATH": os.pathsep.join(filter(None, [package_root, os.environ.get("PYTHONPATH")]))}
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "hetmarl.collection_worker", str(theirs.fileno())],
+            [sys.executable, "-m", "hetmarl.collection_worker", str(theirs.fileno()), str(os.getpid())],
             pass_fds=[theirs.fileno()],
             env=env,
             start_new_session=True,
@@ -128,11 +132,34 @@ def rollout_of(reply: dict) -> tuple[Rollout, EpisodeStats]:
     return Rollout(**reply["rollout"]), EpisodeStats(episodes["returns"], episodes["success"], episodes["extras"])
 
 
+PARENT_WATCH = 0.5  # seconds between two looks at the trainer's pid
+
+
+def watch_parent(parent: int) -> None:
+    """Exit quietly once ``parent`` is no longer this process's parent (the trainer was killed):
+    a worker in the middle of a collection would otherwise finish it for no one."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_WATCH)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="watch-trainer", daemon=True).start()
+
+
 def serve(conn: Connection) -> None:
-    """A worker's life: build its share's env and a model, then collect on request until closed."""
+    """A worker's life: build its share's env and a model, then collect on request until closed;
+    returns as soon as the trainer's end of the socket is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the trainer's to handle
     try:
-        setup = unpack(conn.recv_bytes())
+        _serve(conn)
+    except (EOFError, OSError):  # the trainer has gone: a closed socket, a broken pipe
+        return
+
+
+def _serve(conn: Connection) -> None:
+    setup = unpack(conn.recv_bytes())
+    try:
         cfg = config_from_dict(setup["config"])
         torch.set_num_threads(cfg.train.threads)
         env = TeamEnv(cfg.env, setup["num_envs"], "cpu", seed=setup["seed"])
@@ -143,10 +170,7 @@ def serve(conn: Connection) -> None:
     conn.send_bytes(pack({"ready": True}))
     sampler, carry = torch.Generator(), None
     while True:
-        try:
-            job = unpack(conn.recv_bytes())
-        except (EOFError, OSError):  # the trainer has gone
-            return
+        job = unpack(conn.recv_bytes())
         if "close" in job:
             return
         try:
@@ -163,11 +187,10 @@ def serve(conn: Connection) -> None:
         else:
             stats = {"returns": episodes.returns, "success": episodes.success, "extras": episodes.extras}
             reply = {"rollout": {f.name: getattr(rollout, f.name) for f in fields(Rollout)}, "episodes": stats}
-        try:
-            conn.send_bytes(pack(reply))
-        except OSError:  # the trainer stopped while this share was being collected
-            return
+        conn.send_bytes(pack(reply))  # fails (OSError) if the trainer stopped during this collection
 
 
-if __name__ == "__main__":  # a worker process (``Worker``)
+if __name__ == "__main__":  # a worker process (``Worker``): the socket's descriptor, the trainer's pid
+    if len(sys.argv) > 2:
+        watch_parent(int(sys.argv[2]))
     serve(Connection(int(sys.argv[1])))
