@@ -98,6 +98,10 @@ class ModelConfig:
     scaled by, one soft update per gradient step (0.01: the authors', whose iterations take hundreds
     of steps). The estimate lags deviations that grow, and the team's SND overshoots the target by
     about that lag: with a few dozen steps an iteration (fast preset) 0.1 keeps up (``models.dico``)."""
+    snd_on: str = "policy"
+    """``dico`` only: the SND that ``snd_target`` holds (``models.diversity.SND_BASES``): ``policy``, on
+    the policy's Gaussians over every action dimension (the authors'); ``world``, on the dimensions
+    that reach the world; ``executed``, on the actions the environment executes there (clamped)."""
 
 
 @dataclass

@@ -14,6 +14,11 @@ SND is 0 exactly for every shared-parameter model (gppo, ippo, mappo, and gppo-i
 differ only by the index they are fed: that is behavioural typing, ``typing_diagnosis``), and
 positive for hetgppo from initialisation on (each agent's layers are initialised separately).
 
+``on`` chooses what is compared (``SND_BASES``): ``policy``, the policy's Gaussians over every
+action dimension (the definition above, the default); ``world``, over the dimensions that reach
+the world (``envs.world_actions``: het_mass discards y); ``executed``, those dimensions clamped to
+[-1, 1] as the environment executes them. Each result says which one it is.
+
 The arithmetic lives in ``hetmarl.models.diversity`` (training logs it, and training sits below
 the analyses); this module re-exports it as the one public API.
 """
@@ -29,11 +34,12 @@ import torch
 from hetmarl.config import Config
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import EVAL_SEED, load_run, policy_for, seeded_rounds
-from hetmarl.models.diversity import copies_policy, pairwise_distances, snd, snd_of, w2_diag_gaussian
+from hetmarl.models.diversity import SND_BASES, check_basis, copies_policy, pairwise_distances, snd, snd_of, w2_diag_gaussian
 from hetmarl.ppo import collect
 from hetmarl.threads import torch_threads
 
 __all__ = [
+    "SND_BASES",
     "SNDResult",
     "copies_policy",
     "measure_snd",
@@ -67,6 +73,13 @@ def team_observations(cfg: Config, state: dict, episodes: int, seed: int = EVAL_
     return rollout_observations(cfg, state, episodes, seed, obs_noise)[1]
 
 
+BASIS_WORDS = {
+    "policy": "the policy's Gaussians over every action dimension",
+    "world": "the policy's Gaussians over the action dimensions that reach the world",
+    "executed": "the executed actions (clamped to [-1, 1]) over the dimensions that reach the world",
+}
+
+
 @dataclass
 class SNDResult:
     run: str
@@ -78,15 +91,38 @@ class SNDResult:
     """``[A][A]`` d(i, j), symmetric with a zero diagonal."""
     observations: int
     """Team observations the distances are averaged over."""
+    on: str = "policy"
+    """What was compared: one of ``SND_BASES`` (``BASIS_WORDS`` says it in words)."""
+    dimensions: list[list[int]] = dataclasses.field(default_factory=list)
+    """``[A][...]``: the action dimensions counted, per agent's slot."""
+
+    @property
+    def basis(self) -> str:
+        return BASIS_WORDS[self.on]
 
     def summary(self) -> dict:
         return dataclasses.asdict(self)
 
 
-def measure_snd(run_dir: str | Path, episodes: int = 20, checkpoint: str = "last", seed: int = EVAL_SEED) -> SNDResult:
-    """SND of a run's checkpoint on the observations of ``episodes`` seeded noise-free episodes."""
+def world_mask(cfg: Config, act_dim: int) -> torch.Tensor:
+    """``[A, act_dim]`` bool: the action dimensions of each slot that reach the world."""
+    from hetmarl.envs import TeamEnv
+
+    env = TeamEnv(cfg.env, num_envs=1)
+    return torch.tensor(env.world_actions)[:, :act_dim]
+
+
+def measure_snd(
+    run_dir: str | Path, episodes: int = 20, checkpoint: str = "last", seed: int = EVAL_SEED, on: str = "policy"
+) -> SNDResult:
+    """SND of a run's checkpoint on the observations of ``episodes`` seeded noise-free episodes,
+    on the basis ``on`` (one of ``SND_BASES``)."""
+    check_basis(on)
     cfg, state, _ = load_run(run_dir, checkpoint)
     model, obs = rollout_observations(cfg, state, episodes, seed)
     with torch_threads(cfg.train.threads):
-        d = pairwise_distances(model, obs)
-    return SNDResult(str(run_dir), cfg.model.name, cfg.env.scenario, snd_of(d), d.tolist(), len(obs))
+        act_dim = int(model(obs[:1])[0].shape[-1])
+        world = world_mask(cfg, act_dim) if on != "policy" else torch.ones(obs.shape[-2], act_dim, dtype=torch.bool)
+        d = pairwise_distances(model, obs, on, world)
+    dims = [[k for k in range(act_dim) if world[i, k]] for i in range(len(world))]
+    return SNDResult(str(run_dir), cfg.model.name, cfg.env.scenario, snd_of(d), d.tolist(), len(obs), on, dims)

@@ -19,12 +19,14 @@ def _snd(args) -> int:
     from hetmarl.plots import check_figure_path, plot_snd
 
     out = check_figure_path(args.out)
-    result = measure_snd(args.run_dir, episodes=args.episodes, checkpoint=args.checkpoint)
+    result = measure_snd(args.run_dir, episodes=args.episodes, checkpoint=args.checkpoint, on=args.on)
     plot_snd(result, out)
     if args.json:
         print(json.dumps({"out": str(out), **result.summary()}))
         return 0
     print(f"{result.model} on {result.scenario} ({result.run}): SND {result.value:.4f} over {result.observations} team observations")
+    dims = "; ".join(f"agent {i}: {', '.join(map(str, d)) or 'none'}" for i, d in enumerate(result.dimensions))
+    print(f"on {result.basis} (--on {result.on}; action dimensions {dims})")
     print("pairwise d(i, j), mean W2 between the teams of copies of i and of j:")
     for i, row in enumerate(result.matrix):
         print(f"  agent {i}: " + " ".join(f"{d:.4f}" for d in row))
@@ -63,6 +65,14 @@ def add_commands(sub) -> None:
     s.add_argument("run_dir", metavar="RUN_DIR")
     s.add_argument("--episodes", type=int, default=20, help="seeded noise-free episodes the observations come from (default 20)")
     s.add_argument("--checkpoint", default="last", help="last, best or a checkpoint file")
+    # The choices are hetmarl.models.diversity.SND_BASES; importing it here would load torch for --help.
+    s.add_argument(
+        "--on",
+        choices=("policy", "world", "executed"),
+        default="policy",
+        help="what is compared: the policy's Gaussians (default), only the action dimensions that reach the world, "
+        "or the executed (clamped) actions on those dimensions",
+    )
     s.add_argument("--out", default="snd.png", help="heatmap of the pairwise distances (.png, .pdf, .svg)")
     s.add_argument("--json", action="store_true", help="one JSON object on stdout")
     s.set_defaults(func=_snd)

@@ -49,6 +49,9 @@ class ScenarioSpec:
     """Seeded resets an evaluation spreads its episodes over. Some scenarios draw randomness once
     per reset for the whole batch (het_mass its masses, give_way its spawn noise); several
     resets let an evaluation see several draws."""
+    discarded_actions: tuple[int, ...] = ()
+    """Action dimensions the scenario sets to zero before its world sees them (het_mass: y, its
+    masses move along x); ``world_actions`` leaves them out of the actions that reach the world."""
     fast: dict[str, Any] = field(default_factory=dict)
     """Overrides of the ``fast`` preset for this scenario (tuned for wall-clock). Its
     ``train.iterations`` is the scenario's training budget: the one place that owns it, used by
@@ -68,6 +71,7 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             # Its masses are drawn once per reset for the whole batch, and the return depends on
             # the draw: an evaluation needs many draws (docs/results/long_runs_het_mass.md).
             eval_rounds=100,
+            discarded_actions=(1,),  # VMAS's process_action zeroes the y force
             fast={"ppo.batch_size": 12_000, "ppo.minibatch_size": 4_000, "ppo.epochs": 8, "train.iterations": 40},
         ),
         ScenarioSpec(
@@ -181,6 +185,12 @@ SCENARIOS: dict[str, ScenarioSpec] = {
         ),
     )
 }
+
+
+def world_actions(spec: ScenarioSpec, act_sizes: list[int], act_dim: int) -> list[list[bool]]:
+    """``[A][act_dim]``: whether each agent's action dimension reaches the world: within that
+    agent's own action size (the policy pads to the team's largest) and not discarded."""
+    return [[k < size and k not in spec.discarded_actions for k in range(act_dim)] for size in act_sizes]
 
 
 def spec_for(name: str) -> ScenarioSpec:

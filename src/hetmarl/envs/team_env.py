@@ -22,7 +22,7 @@ import torch
 
 from hetmarl.config import EnvConfig
 from hetmarl.envs.physics import skip_fixed_entity_friction
-from hetmarl.envs.registry import SCENARIOS, spec_for
+from hetmarl.envs.registry import SCENARIOS, spec_for, world_actions
 from hetmarl.errors import HetmarlError
 
 
@@ -98,6 +98,19 @@ def check_scenario(name: str, kwargs: dict) -> None:
             raise HetmarlError(f"scenario {name} takes no kwarg {key!r}; it takes: {', '.join(valid) or 'none'}")
 
 
+SHARED_REWARD_FLAGS = ("shared_rew", "shared_reward", "share_reward", "share_rew")
+"""The names VMAS scenarios give their "every agent gets the same reward" flag (navigation and
+sampling ``shared_rew``, passage and discovery ``shared_reward``, dispersion ``share_reward``)."""
+
+
+@dataclass(frozen=True)
+class DeclaredReward:
+    """A scenario's own statement about its reward: the flag's name and its value."""
+
+    flag: str
+    shared: bool
+
+
 class TeamEnv:
     """``num_envs`` copies of one scenario, stepped together.
 
@@ -139,6 +152,7 @@ class TeamEnv:
         self.obs_sizes = [int(self.env.observation_space[i].shape[0]) for i in range(self.n_agents)]
         self.act_sizes = [self.env.get_agent_action_size(a) for a in self.agents]
         self.sim_obs_dim, self.act_dim = max(self.obs_sizes), max(self.act_sizes)
+        self.world_actions = world_actions(self.spec, self.act_sizes, self.act_dim)  # [A][act]: what reaches the world
         self.pos_node_feature = self.spec.pos_node_feature if cfg.pos_node_feature is None else bool(cfg.pos_node_feature)
         # The position copy goes last, after the (zero-padded) simulator observation.
         self.obs_dim = self.sim_obs_dim + (2 if self.pos_node_feature else 0)
@@ -325,13 +339,13 @@ class TeamEnv:
             found.append({**plain, "obs_size": self.obs_sizes[i], "action_size": self.act_sizes[i]})
         return found
 
-    def shares_reward(self) -> bool | None:
-        """The scenario's own statement that every agent gets the same reward (its ``shared_rew`` or
-        ``shared_reward`` flag, as navigation and passage have); None when it makes none."""
-        for flag in ("shared_rew", "shared_reward"):
+    def shares_reward(self) -> DeclaredReward | None:
+        """The scenario's own statement whether every agent gets the same reward: the first of
+        ``SHARED_REWARD_FLAGS`` it holds as a boolean; None when it makes none."""
+        for flag in SHARED_REWARD_FLAGS:
             value = getattr(self.env.scenario, flag, None)
             if isinstance(value, bool):
-                return value
+                return DeclaredReward(flag, value)
         return None
 
     # ------------------------------------------------------------------ curricula, rendering

@@ -33,6 +33,13 @@ target by roughly that growth over 1 / tau steps. Measured on het_mass (4 iterat
 steps, 3 seeds, SND on the last training batch, target 0.3): 0.44-0.55 with tau = 0.01,
 0.31-0.33 with tau = 0.1; on the evaluation episodes (mean actions, other states) 0.31-0.35.
 Measuring draws no random numbers: runs stay deterministic and resumable.
+
+Which SND the target holds is ``model.snd_on`` (``models.diversity.SND_BASES``). On ``policy``
+(the default) and ``world`` the estimate is the deviations' SND, over every action dimension or
+over those that reach the world: the identity above holds on either. On ``executed`` the clamp
+breaks it, so the estimate is the team's SND on its executed actions at the current r, divided by
+that r: then ``r <- target / estimate = r * target / SND_executed(r)``, which settles where the
+executed SND equals the target (it grows with r, and more slowly than r where the clamp binds).
 """
 
 from __future__ import annotations
@@ -43,7 +50,7 @@ import torch
 from torch import nn
 
 from hetmarl.config import ModelConfig
-from hetmarl.models.diversity import copies_call
+from hetmarl.models.diversity import copies_call, w2_executed
 from hetmarl.models.gnn import MessagePassing
 from hetmarl.models.layers import AgentMLP
 
@@ -69,9 +76,19 @@ class Deviations(nn.Module):
 
     estimate: torch.Tensor  # a buffer, declared for the type checker
 
-    def __init__(self, cfg: ModelConfig, n_agents: int, in_features: int, act_dim: int, comm_range: float | None):
+    world: torch.Tensor
+
+    def __init__(
+        self,
+        cfg: ModelConfig,
+        n_agents: int,
+        in_features: int,
+        act_dim: int,
+        comm_range: float | None,
+        world_actions: list[list[bool]] | None = None,
+    ):
         super().__init__()
-        self.n_agents, self.target, self.tau = n_agents, cfg.snd_target, cfg.snd_tau
+        self.n_agents, self.target, self.tau, self.on = n_agents, cfg.snd_target, cfg.snd_tau, cfg.snd_on
         h, act = cfg.hidden, cfg.activation
         self.encoder = AgentMLP(n_agents, n_agents, in_features, h, h, cfg.encoder_layers, act)
         # The same neighbour form as the shared network.
@@ -84,6 +101,10 @@ class Deviations(nn.Module):
         gain = 1.0 if self.target > 0 else 0.01
         self.head = AgentMLP(n_agents, n_agents, h, h, act_dim, cfg.head_layers + 1, act, activate_last=False, last_gain=gain)
         self.register_buffer("estimate", torch.tensor(math.nan))
+        # Not in checkpoints: it is the scenario's, rebuilt with the model.
+        every = [[True] * act_dim for _ in range(n_agents)]
+        world = every if cfg.snd_on == "policy" or world_actions is None else world_actions
+        self.register_buffer("world", torch.tensor(world, dtype=torch.bool), persistent=False)
 
     def forward(self, nodes: torch.Tensor, pos: torch.Tensor, vel: torch.Tensor) -> torch.Tensor:
         return self.head(self.gnn(self.encoder(nodes), pos, vel))
@@ -92,24 +113,34 @@ class Deviations(nn.Module):
         return diversity_scale(self.target, self.estimate, self.n_agents)
 
     @torch.no_grad()
-    def snd(self, nodes: torch.Tensor, pos: torch.Tensor, vel: torch.Tensor) -> torch.Tensor:
+    def snd(self, nodes: torch.Tensor, pos: torch.Tensor, vel: torch.Tensor, shared=None) -> torch.Tensor:
         """SND of the deviations: the mean over pairs i < j, observations and slots of
-        ``|Delta^(i) - Delta^(j)|``, where ``Delta^(i)`` is the team whose every slot runs agent i's
-        networks, built by ``hetmarl.models.diversity.copies_call`` as the policy's SND builds it."""
+        ``|Delta^(i) - Delta^(j)|`` on the dimensions of ``self.world``, where ``Delta^(i)`` is the
+        team whose every slot runs agent i's networks, built by
+        ``hetmarl.models.diversity.copies_call`` as the policy's SND builds it. On ``executed``,
+        with ``shared`` = (the shared mean, the std): the team's executed SND at the current r,
+        divided by r."""
         n = self.n_agents
         if n < 2:
             return torch.zeros((), device=nodes.device)
         params = dict(self.named_parameters())  # every one of them is per agent
         team = torch.stack([copies_call(self, params, i, n, nodes, pos, vel) for i in range(n)])  # [copies of i, N, A, act]
+        team = team * self.world  # a dimension the world discards is the same zero for every copy
         i, j = torch.triu_indices(n, n, offset=1, device=nodes.device)
+        if self.on == "executed" and shared is not None:
+            mean, std = shared
+            r = self.scale()
+            means = (mean * self.world + r * team)  # the copies' means, [copies, N, A, act]
+            return w2_executed(means[i], std, means[j], std).mean() / r
         return torch.linalg.vector_norm(team[i] - team[j], dim=-1).mean()
 
     @torch.no_grad()
-    def track(self, nodes: torch.Tensor, pos: torch.Tensor, vel: torch.Tensor) -> None:
+    def track(self, nodes: torch.Tensor, pos: torch.Tensor, vel: torch.Tensor, shared=None) -> None:
         """Soft-update the estimate from a measurement on these observations (the first one is
-        taken as it is). Without a positive target r does not depend on it: nothing to measure."""
+        taken as it is). Without a positive target r does not depend on it: nothing to measure.
+        ``shared``: the shared mean and std, which the ``executed`` basis needs."""
         if self.target <= 0 or self.n_agents < 2:
             return
-        value = self.snd(nodes, pos, vel)
+        value = self.snd(nodes, pos, vel, shared)
         soft = (1 - self.tau) * self.estimate + self.tau * value
         self.estimate.copy_(torch.where(torch.isnan(self.estimate), value, soft))

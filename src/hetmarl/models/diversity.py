@@ -15,18 +15,35 @@ per-agent ``AgentLinear`` (``weight[[i] * A]``), never a loop over agents; a sha
 including the central critic of ``mappo``) is left as it is, so a model without per-agent layers
 is its own team of copies and has SND exactly 0 (``gppo-index`` too: its agents differ only
 through the index input, not their networks).
+
+What is compared (``SND_BASES``, the ``on`` argument):
+
+- ``policy``: the policy's Gaussians over every action dimension it outputs (the authors' SND);
+- ``world``: the same Gaussians over the dimensions that reach the world only (a mask ``[A, act]``
+  by slot: the slot's body executes it; het_mass discards its y action, which would otherwise
+  count as diversity no robot shows);
+- ``executed``: those dimensions as the environment executes them, clamped to [-1, 1]. In one
+  dimension the optimal coupling pairs equal quantiles, and W2^2 of independent dimensions adds
+  up, so ``W2^2 = sum over dims of E_z[(clamp(mu_a + sigma_a z) - clamp(mu_b + sigma_b z))^2]``,
+  z ~ N(0, 1), which ``w2_executed`` takes in closed form, piece by piece.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+import math
 from typing import Any
 
 import torch
 from torch import nn
 from torch.func import functional_call
 
+from hetmarl.errors import HetmarlError
 from hetmarl.models.layers import AgentLinear
+
+SND_BASES = ("policy", "world", "executed")
+"""What SND compares: the policy's Gaussians, those on the dimensions that reach the world, or
+the actions executed there (clamped); see the module docstring."""
 
 
 def w2_diag_gaussian(mean_a: torch.Tensor, std_a: torch.Tensor, mean_b: torch.Tensor, std_b: torch.Tensor) -> torch.Tensor:
@@ -36,6 +53,45 @@ def w2_diag_gaussian(mean_a: torch.Tensor, std_a: torch.Tensor, mean_b: torch.Te
     general Gaussian formula's trace term reduces to the squared difference of the std's.
     """
     return torch.sqrt((mean_a - mean_b).square().sum(-1) + (std_a - std_b).square().sum(-1))
+
+
+def _clamped_line(mean: torch.Tensor, std: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """clamp(mean + std z, -1, 1) near ``z`` as c + s z: (c, s), the bound and 0 where it binds."""
+    x = mean + std * z
+    inside = x.abs() <= 1.0
+    return torch.where(inside, mean, x.sign()), torch.where(inside, std, torch.zeros_like(std))
+
+
+def w2_executed(mean_a: torch.Tensor, std_a: torch.Tensor, mean_b: torch.Tensor, std_b: torch.Tensor) -> torch.Tensor:
+    """W2 between the diagonal Gaussians clamped to [-1, 1] dimension by dimension, over the last
+    dim (broadcasting the rest): the root of the summed per-dimension W2^2 (module docstring).
+
+    The gap ``clamp(mu_a + sigma_a z) - clamp(mu_b + sigma_b z)`` is a line ``alpha + beta z`` between
+    the (at most four) z where one of them reaches a bound, and on [l, h] the normal moments give
+    ``E[(alpha + beta z)^2; l < z < h]`` exactly, so the sum over the pieces is exact too."""
+    mean_a, std_a, mean_b, std_b = torch.broadcast_tensors(mean_a, std_a, mean_b, std_b)
+    normal = torch.distributions.Normal(torch.zeros((), dtype=mean_a.dtype), torch.ones((), dtype=mean_a.dtype))
+    cuts = torch.stack([(-1 - mean_a) / std_a, (1 - mean_a) / std_a, (-1 - mean_b) / std_b, (1 - mean_b) / std_b], -1).sort(-1).values
+    inf = torch.full_like(cuts[..., :1], math.inf)
+    lo, hi = torch.cat([-inf, cuts], -1), torch.cat([cuts, inf], -1)  # five pieces
+    inner = torch.where(torch.isinf(lo), hi - 1, torch.where(torch.isinf(hi), lo + 1, (lo + hi) / 2))
+    (ca, sa), (cb, sb) = (_clamped_line(m.unsqueeze(-1), s.unsqueeze(-1), inner) for m, s in ((mean_a, std_a), (mean_b, std_b)))
+    alpha, beta = ca - cb, sa - sb
+
+    def z_pdf(z: torch.Tensor) -> torch.Tensor:  # z * pdf(z), 0 at the infinite ends
+        return torch.where(torch.isinf(z), torch.zeros_like(z), z * normal.log_prob(z).exp())
+
+    mass = normal.cdf(hi) - normal.cdf(lo)
+    first = normal.log_prob(lo).exp() - normal.log_prob(hi).exp()  # E[z; piece]
+    second = mass + z_pdf(lo) - z_pdf(hi)  # E[z^2; piece]
+    per_dim = (alpha.square() * mass + 2 * alpha * beta * first + beta.square() * second).sum(-1)
+    return torch.sqrt(per_dim.clamp(min=0.0).sum(-1))
+
+
+def check_basis(on: str, name: str = "on") -> str:
+    if on not in SND_BASES:
+        raise HetmarlError(f"{name}={on!r} is not a basis of SND; choose one of {', '.join(SND_BASES)}")
+    return on
 
 
 def per_agent_parameters(model: nn.Module) -> dict[str, torch.Tensor]:
@@ -76,11 +132,14 @@ def copies_policy(model: nn.Module, agent: int, obs: torch.Tensor) -> tuple[torc
 
 
 @torch.no_grad()
-def pairwise_distances(model: nn.Module, obs: torch.Tensor) -> torch.Tensor:
+def pairwise_distances(model: nn.Module, obs: torch.Tensor, on: str = "policy", world: torch.Tensor | None = None) -> torch.Tensor:
     """``[A, A]``: d(i, j) = mean over observations and slots of W2 between copies of i and of j.
 
     Symmetric with a zero diagonal. ``obs`` is ``[..., A, obs_dim]``; the leading dims are flattened.
+    ``on`` is one of ``SND_BASES``; ``world`` (``[A, act]`` bool, by slot) is the mask of the
+    dimensions that reach the world, which ``world`` and ``executed`` need (None: every dimension).
     """
+    check_basis(on)
     obs = obs.reshape(-1, *obs.shape[-2:])
     n = obs.shape[-2]
     if per_agent_parameters(model):
@@ -89,14 +148,19 @@ def pairwise_distances(model: nn.Module, obs: torch.Tensor) -> torch.Tensor:
     else:  # every team of copies is the model itself: one forward pass serves them all
         mean, std = copies_policy(model, 0, obs)
         means, stds = mean.expand(n, *mean.shape), std.expand(n, *std.shape)
+    if on != "policy" and world is not None:
+        # A discarded dimension is the same zero for every copy: its mean and std set equal.
+        keep = world.to(means.device)
+        means, stds = means * keep, torch.where(keep, stds, torch.ones_like(stds))
+    w2 = w2_executed if on == "executed" else w2_diag_gaussian
     # One row at a time keeps the memory at [A, N, A] instead of [A, A, N, A].
     # (W2 squares the differences, so d(i, j) and d(j, i) come out bit for bit the same.)
-    return torch.stack([w2_diag_gaussian(means[i], stds[i], means, stds).mean(dim=(1, 2)) for i in range(n)])
+    return torch.stack([w2(means[i], stds[i], means, stds).mean(dim=(1, 2)) for i in range(n)])
 
 
-def snd(model: nn.Module, obs: torch.Tensor) -> float:
+def snd(model: nn.Module, obs: torch.Tensor, on: str = "policy", world: torch.Tensor | None = None) -> float:
     """System Neural Diversity: the mean of d(i, j) over the pairs i < j (0 for a single agent)."""
-    return snd_of(pairwise_distances(model, obs))
+    return snd_of(pairwise_distances(model, obs, on, world))
 
 
 def snd_of(distances: torch.Tensor) -> float:

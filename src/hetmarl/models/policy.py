@@ -29,6 +29,7 @@ from torch import nn
 
 from hetmarl.config import ModelConfig, check_choice
 from hetmarl.models.dico import ESTIMATE_OBSERVATIONS, Deviations
+from hetmarl.models.diversity import SND_BASES
 from hetmarl.models.gnn import AGGREGATIONS, NEIGHBOURS, MessagePassing
 from hetmarl.models.layers import ACTIVATIONS, AgentLinear, AgentMLP
 
@@ -61,6 +62,7 @@ def check_model_config(cfg: ModelConfig) -> None:
     check_choice("model.activation", cfg.activation, tuple(ACTIVATIONS))
     check_choice("model.aggregation", cfg.aggregation, AGGREGATIONS)
     check_choice("model.neighbours", cfg.neighbours, NEIGHBOURS)
+    check_choice("model.snd_on", cfg.snd_on, SND_BASES)
 
 
 class ActorCritic(nn.Module):
@@ -78,7 +80,10 @@ class ActorCritic(nn.Module):
         pos_slice: slice,
         vel_slice: slice,
         comm_range: float | None,
+        world_actions: list[list[bool]] | None = None,
     ):
+        """``world_actions`` (``[A][act_dim]``, ``TeamEnv.world_actions``): which action dimensions
+        reach the world, for dico's ``model.snd_on``; None: all of them."""
         super().__init__()
         self.family = MODELS[cfg.name]
         self.n_agents, self.obs_dim, self.act_dim = n_agents, obs_dim, act_dim
@@ -101,9 +106,21 @@ class ActorCritic(nn.Module):
             self.critic = AgentMLP(1, 1, n_agents * obs_dim, h, n_agents, cfg.head_layers + 1, act, activate_last=False, last_gain=1.0)
         else:
             self.value_head = AgentMLP(groups, n_agents, h, h, 1, cfg.head_layers + 1, act, activate_last=False, last_gain=1.0)
-        self.deviations = Deviations(cfg, n_agents, len(keep), act_dim, comm_range) if self.family.deviations else None
+        self.deviations = Deviations(cfg, n_agents, len(keep), act_dim, comm_range, world_actions) if self.family.deviations else None
 
     def forward(self, obs: torch.Tensor):
+        nodes, hidden, mean, log_std = self.shared_policy(obs)
+        if self.deviations is not None:
+            # After the squash, so the SND in action units is exactly r |Delta_i - Delta_j| (dico.py).
+            mean = mean + self.deviations.scale() * self.deviations(nodes, obs[..., self.pos_slice], obs[..., self.vel_slice])
+        if self.family.central_critic:
+            value = self.critic(obs.flatten(-2).unsqueeze(-2)).squeeze(-2)
+        else:
+            value = self.value_head(hidden).squeeze(-1)
+        return mean, log_std, value
+
+    def shared_policy(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(node features, hidden, mean, log-std) of the policy before dico's deviations."""
         nodes = obs.index_select(-1, self.keep)
         x = nodes
         if self.family.index:
@@ -116,15 +133,7 @@ class ActorCritic(nn.Module):
         # environment applies, where exploration noise no longer changes the executed action and
         # learning stalls (seen on give_way: an agent pinned against the recess wall).
         mean = torch.tanh(out[..., : self.act_dim])
-        if self.deviations is not None:
-            # After the squash, so the SND in action units is exactly r |Delta_i - Delta_j| (dico.py).
-            mean = mean + self.deviations.scale() * self.deviations(nodes, obs[..., self.pos_slice], obs[..., self.vel_slice])
-        log_std = out[..., self.act_dim :].clamp(LOG_STD_MIN, LOG_STD_MAX)
-        if self.family.central_critic:
-            value = self.critic(obs.flatten(-2).unsqueeze(-2)).squeeze(-2)
-        else:
-            value = self.value_head(hidden).squeeze(-1)
-        return mean, log_std, value
+        return nodes, hidden, mean, out[..., self.act_dim :].clamp(LOG_STD_MIN, LOG_STD_MAX)
 
     def track_diversity(self, obs: torch.Tensor) -> None:
         """dico: soft-update the running SND estimate of the deviations from up to 512 team
@@ -132,9 +141,15 @@ class ActorCritic(nn.Module):
         if self.deviations is None:
             return
         flat = obs.reshape(-1, *obs.shape[-2:])[:ESTIMATE_OBSERVATIONS]
-        self.deviations.track(flat.index_select(-1, self.keep), flat[..., self.pos_slice], flat[..., self.vel_slice])
+        shared = None
+        if self.deviations.on == "executed":  # the executed actions depend on the shared mean and std too
+            with torch.no_grad():
+                _, _, mean, log_std = self.shared_policy(flat)
+            shared = (mean, log_std.exp())
+        self.deviations.track(flat.index_select(-1, self.keep), flat[..., self.pos_slice], flat[..., self.vel_slice], shared)
 
 
 def build_model(cfg: ModelConfig, env) -> ActorCritic:
     """The model for ``env`` (anything with n_agents, obs_dim, act_dim, pos/vel slices, cfg.comm_range)."""
-    return ActorCritic(cfg, env.n_agents, env.obs_dim, env.act_dim, env.pos_slice, env.vel_slice, env.cfg.comm_range)
+    world = getattr(env, "world_actions", None)
+    return ActorCritic(cfg, env.n_agents, env.obs_dim, env.act_dim, env.pos_slice, env.vel_slice, env.cfg.comm_range, world)
