@@ -11,7 +11,8 @@
 | ``cli.calibration``       | calibrate                                                       |
 
 Every user error ends as one line on stderr and exit status 2 (Ctrl-C during training: 130,
-after saving the last completed iteration). Each group imports its heavy modules (torch, VMAS)
+after saving the last completed iteration; a Ctrl-C anywhere else, even while the parser imports
+its modules, is one line and 130 too, without a traceback). Each group imports its heavy modules (torch, VMAS)
 inside its handlers, so ``hetmarl --help`` and a usage error stay fast.
 """
 
@@ -42,16 +43,24 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+INTERRUPTED = 130
+"""Exit status after a Ctrl-C (128 + SIGINT, the shell's convention)."""
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
-        args = build_parser().parse_args(argv)
-    except SystemExit as stop:  # usage errors (already printed as one line) and --help
-        return int(stop.code or 0)
-    try:
-        return args.func(args)
-    except HetmarlError as err:
-        print(f"hetmarl: error: {err}", file=sys.stderr)
-        return 2
+        try:
+            args = build_parser().parse_args(argv)
+        except SystemExit as stop:  # usage errors (already printed as one line) and --help
+            return int(stop.code or 0)
+        try:
+            return args.func(args)
+        except HetmarlError as err:
+            print(f"hetmarl: error: {err}", file=sys.stderr)
+            return 2
+    except KeyboardInterrupt:
+        print("hetmarl: interrupted", file=sys.stderr)
+        return INTERRUPTED
 
 
 if __name__ == "__main__":

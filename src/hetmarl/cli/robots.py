@@ -20,9 +20,12 @@ def _sim_plant(args) -> int:
 
 def _deploy_local(args) -> int:
     from hetmarl.deploy.local import LocalSettings, deploy_local
+    from hetmarl.deploy.plant import PlantSettings
     from hetmarl.deploy.world import check_conditions
 
-    check_conditions(args.delay, args.vel_noise, args.obs_noise, args.drop)  # before exporting anything
+    # Before exporting anything: what the plant would refuse, refused here.
+    check_conditions(args.delay, args.vel_noise, args.obs_noise, args.drop)
+    PlantSettings(str(args.run_dir), steps=args.steps, rate=args.rate, timeout=args.timeout, team=args.team or "default").check()
     plant = ["--delay", str(args.delay), "--vel-noise", repr(args.vel_noise), "--obs-noise", repr(args.obs_noise)]
     plant += ["--drop", repr(args.drop)]
     if args.seed is not None:

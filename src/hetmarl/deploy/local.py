@@ -9,12 +9,23 @@ output through: the plant prints the task completion every second and what was l
 
 Each child runs in its own session, so a Ctrl-C in the terminal reaches deploy-local alone, which
 forwards it to every child, waits for them to finish their tick and close their sessions, and
-exits with 130. When the plant ends the run, the robots end too.
+exits with 130. The children start with the two stop signals blocked (``stopping.signals_blocked``),
+so a forwarded Ctrl-C that finds one still importing waits for its handler instead of raising
+there. When the plant ends the run, the robots end too. When deploy-local itself is killed, its
+children see their parent gone and stop (``stopping.watch_parent``). The temporary export is
+removed as soon as every robot has loaded its networks (a robot reads its files once), so not even
+a ``kill -9`` leaves it behind after that.
+
+Exit statuses: ``EXIT_OK`` when the run ended with every robot, 2 for bad input (here, or reported
+by the plant), ``EXIT_ROBOT_DIED`` when the run ended but a robot died or failed during it,
+``EXIT_PLANT_DIED`` when the plant died or failed (the robots are stopped), 130 on Ctrl-C (143 on
+SIGTERM).
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -26,13 +37,21 @@ from pathlib import Path
 from typing import IO
 
 from hetmarl.deploy.runtime import read_manifest
-from hetmarl.deploy.stopping import Stop, stop_on_signals
+from hetmarl.deploy.stopping import PARENT_ENV, SCRATCH_ENV, Stop, signals_blocked, stop_on_signals
 from hetmarl.deploy.transport import check_team
 from hetmarl.errors import HetmarlError
 from hetmarl.rundir import RunDir
 
 GRACE = 10.0  # seconds a child gets to stop after a signal before it is killed
+START_GRACE = 60.0  # the same for a child still starting (importing torch, building its world)
 POLL = 0.1
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+EXIT_ROBOT_DIED = 3
+"""The plant ended the run, but at least one robot died or failed during it."""
+EXIT_PLANT_DIED = 4
+"""The plant died (killed by a signal) or failed; the robots were stopped."""
 
 
 @dataclass
@@ -56,27 +75,44 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def ended(code: int) -> str:
+    """An exit status in words: "exited with status 2", "was killed by SIGKILL"."""
+    if code < 0:
+        try:
+            return f"was killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"was killed by signal {-code}"
+    return f"exited with status {code}"
+
+
 class Child:
     """One child process whose output lines are passed through as they come."""
 
-    def __init__(self, name: str, argv: list[str], out_lock: threading.Lock):
+    def __init__(self, name: str, argv: list[str], out_lock: threading.Lock, scratch: Path | None):
         self.name = name
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid())}
+        if scratch is not None:
+            env[SCRATCH_ENV] = str(scratch)
         # own session: a terminal's Ctrl-C reaches deploy-local only, which forwards it once
-        self.proc = subprocess.Popen(
-            argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1, start_new_session=True, env=env
-        )
+        with signals_blocked():
+            self.proc = subprocess.Popen(
+                argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1, start_new_session=True, env=env
+            )
+        self.loaded = threading.Event()
+        """Set at the child's first line of output, which a robot prints once its networks are loaded."""
         self.readers = [
-            threading.Thread(target=self._pass, args=(stream, target, out_lock), daemon=True)
-            for stream, target in ((self.proc.stdout, sys.stdout), (self.proc.stderr, sys.stderr))
+            threading.Thread(target=self._pass, args=(stream, target, out_lock, loaded), daemon=True)
+            for stream, target, loaded in ((self.proc.stdout, sys.stdout, self.loaded), (self.proc.stderr, sys.stderr, None))
         ]
         for r in self.readers:
             r.start()
         self.reported = False
 
     @staticmethod
-    def _pass(stream: IO[str] | None, target: IO[str], lock: threading.Lock) -> None:
+    def _pass(stream: IO[str] | None, target: IO[str], lock: threading.Lock, loaded: threading.Event | None) -> None:
         for line in stream or ():
+            if loaded is not None:
+                loaded.set()
             with lock:
                 target.write(line)
                 target.flush()
@@ -89,8 +125,11 @@ class Child:
         if self.proc.poll() is None:
             self.proc.send_signal(signum)
 
-    def finish(self, seconds: float) -> int:
-        """Wait up to ``seconds``, then kill; returns the exit status (negative: killed by a signal)."""
+    def finish(self, seconds: float | None = None) -> int:
+        """Wait up to ``seconds`` (default: ``GRACE``, or ``START_GRACE`` before its first line),
+        then kill; returns the exit status (negative: killed by a signal)."""
+        if seconds is None:
+            seconds = GRACE if self.loaded.is_set() else START_GRACE
         try:
             self.proc.wait(seconds)
         except subprocess.TimeoutExpired:
@@ -116,41 +155,64 @@ def commands(s: LocalSettings, export: Path, n: int, endpoint: str, team: str) -
     return out
 
 
-def supervise(children: list[Child], stop: Stop) -> int:
-    """Until the plant exits (then the robots, which it told to end) or a stop; returns the exit status."""
+def say(line: str) -> None:
+    print(f"deploy-local: {line}", flush=True)
+
+
+def supervise(children: list[Child], stop: Stop, when_loaded=None) -> int:
+    """Until the plant exits (then the robots, which it told to end) or a stop; returns the exit
+    status. ``when_loaded()`` is called once every robot has loaded its networks."""
     plant, robots = children[0], children[1:]
     while plant.code is None and not stop.requested:
         for r in robots:
             if r.code is not None and r.code != 0 and not r.reported:
                 r.reported = True
-                print(f"deploy-local: {r.name} exited with status {r.code}; the others go on without it", flush=True)
+                say(f"{r.name} (pid {r.proc.pid}) {ended(r.code)} during the run; the others go on without it")
+        if when_loaded is not None and all(r.loaded.is_set() for r in robots):
+            when_loaded()
+            when_loaded = None
         stop.wait(POLL)
     if stop.requested:
         for c in children:
             c.signal(signal.SIGINT)
-        codes = [c.finish(GRACE) for c in children]
-        print("deploy-local: stopped; " + ", ".join(f"{c.name} exited with {code}" for c, code in zip(children, codes)), flush=True)
+        codes = [c.finish() for c in children]
+        say("stopped; " + ", ".join(f"{c.name} exited with {code}" for c, code in zip(children, codes)))
         return stop.exit_code
     code = plant.finish(0)
-    for r in robots:
-        if code != 0:  # the plant failed (its error is printed above): the robots would wait forever
+    if code != 0:  # the plant failed or died: the robots would wait for it forever
+        for r in robots:
             r.signal(signal.SIGINT)
-        status = r.finish(GRACE)
-        if status != 0 and not r.reported:
-            print(f"deploy-local: {r.name} exited with status {status}", flush=True)
-    return code
+        codes = [r.finish() for r in robots]
+        if code == EXIT_BAD_INPUT:  # its one line (robots not ready, a bad value) is printed above
+            return EXIT_BAD_INPUT
+        stopped = ", ".join(f"{r.name} exited with {c}" for r, c in zip(robots, codes))
+        say(f"the plant (pid {plant.proc.pid}) {ended(code)}; the run did not end; robots stopped ({stopped})")
+        return EXIT_PLANT_DIED
+    lost = []
+    for r in robots:
+        status = r.finish()
+        if status != 0:
+            lost.append(f"{r.name} {ended(status)}")
+    if lost:
+        say(f"the run ended, but not with every robot: {'; '.join(lost)}")
+        return EXIT_ROBOT_DIED
+    return EXIT_OK
 
 
 def deploy_local(s: LocalSettings) -> int:
     run = RunDir(s.run)
     cfg = run.config
     team = check_team(s.team or f"local-{os.getpid()}")
-    with tempfile.TemporaryDirectory(prefix="hetmarl-deploy-local-") as scratch:
+    # Not a TemporaryDirectory: it may be gone (removed once the robots have loaded, or by an
+    # orphaned child) before the end of the block.
+    scratch = Path(tempfile.mkdtemp(prefix="hetmarl-deploy-local-")) if s.export is None else None
+    try:
         export = s.export
-        if export is None:
+        if scratch is not None:
             from hetmarl.deploy.export import export_run
 
-            export = export_run(s.run, Path(scratch) / "export", s.checkpoint).out
+            export = export_run(s.run, scratch / "export", s.checkpoint).out
+        assert export is not None
         manifest = read_manifest(export)
         if manifest["scenario"] != cfg.env.scenario:
             raise HetmarlError(f"--export {str(export)!r} is a {manifest['scenario']} team; the run {run.name!r} is {cfg.env.scenario}")
@@ -160,12 +222,16 @@ def deploy_local(s: LocalSettings) -> int:
             children: list[Child] = []
             try:
                 for name, argv in commands(s, Path(export), manifest["n_agents"], endpoint, team):
-                    children.append(Child(name, argv, lock))
+                    children.append(Child(name, argv, lock, scratch))
                 pids = ", ".join(f"{c.name} pid {c.proc.pid}" for c in children)
-                print(f"deploy-local: {manifest['n_agents']} robots and the plant on {endpoint}, team {team!r} ({pids})", flush=True)
-                return supervise(children, stop)
+                say(f"{manifest['n_agents']} robots and the plant on {endpoint}, team {team!r} ({pids})")
+                remove = None if scratch is None else lambda: shutil.rmtree(scratch, ignore_errors=True)
+                return supervise(children, stop, remove)
             finally:
                 for c in children:  # whatever went wrong above, leave no process behind
                     if c.code is None:
                         c.signal(signal.SIGINT)
-                        c.finish(GRACE)
+                        c.finish()
+    finally:
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)

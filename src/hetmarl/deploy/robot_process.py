@@ -279,7 +279,8 @@ class RobotLoop:
 
 
 def run_robot(settings: RobotSettings) -> int:
-    """The whole process: returns 0 when the plant ended the run, 130 on Ctrl-C (143 on SIGTERM)."""
+    """The whole process: returns 0 when the plant ended the run, 130 on Ctrl-C (143 on SIGTERM, 129
+    when deploy-local, its parent, is gone)."""
     settings.check()
     manifest, robot = load_robot(settings.export, settings.agent)
     with stop_on_signals() as stop, open_transport(settings.endpoints) as transport:
@@ -292,7 +293,7 @@ def run_robot(settings: RobotSettings) -> int:
             loop.run(stop)
         finally:
             loop.close()
-        why = "stopped by signal" if stop.requested else "the plant ended the run"
+        why = stop.why if stop.requested else "the plant ended the run"
         print(loop.summary(why), flush=True)
     return stop.exit_code if stop.requested else 0
 
