@@ -129,7 +129,8 @@ def start_worker(parent: int):
 
     ours, theirs = socket.socketpair()
     argv = [sys.executable, "-m", "hetmarl.collection_worker", str(theirs.fileno()), str(parent)]
-    proc = subprocess.Popen(argv, pass_fds=[theirs.fileno()], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ))
+    pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE}
+    proc = subprocess.Popen(argv, pass_fds=[theirs.fileno()], text=True, env=dict(os.environ), **pipes)
     theirs.close()
     return proc, Connection(ours.detach())
 

@@ -64,7 +64,8 @@ class Launch:
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         self.out: list[str] = []
         self.err: list[str] = []
-        self.readers = [threading.Thread(target=self._read, args=(s, lines), daemon=True) for s, lines in ((self.proc.stdout, self.out), (self.proc.stderr, self.err))]
+        streams = ((self.proc.stdout, self.out), (self.proc.stderr, self.err))
+        self.readers = [threading.Thread(target=self._read, args=(s, lines), daemon=True) for s, lines in streams]
         for r in self.readers:
             r.start()
 

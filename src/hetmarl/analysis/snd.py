@@ -112,9 +112,7 @@ def world_mask(cfg: Config, act_dim: int) -> torch.Tensor:
     return torch.tensor(env.world_actions)[:, :act_dim]
 
 
-def measure_snd(
-    run_dir: str | Path, episodes: int = 20, checkpoint: str = "last", seed: int = EVAL_SEED, on: str = "policy"
-) -> SNDResult:
+def measure_snd(run_dir: str | Path, episodes: int = 20, checkpoint: str = "last", seed: int = EVAL_SEED, on: str = "policy") -> SNDResult:
     """SND of a run's checkpoint on the observations of ``episodes`` seeded noise-free episodes,
     on the basis ``on`` (one of ``SND_BASES``)."""
     check_basis(on)

@@ -130,7 +130,7 @@ class Deviations(nn.Module):
         if self.on == "executed" and shared is not None:
             mean, std = shared
             r = self.scale()
-            means = (mean * self.world + r * team)  # the copies' means, [copies, N, A, act]
+            means = mean * self.world + r * team  # the copies' means, [copies, N, A, act]
             return w2_executed(means[i], std, means[j], std).mean() / r
         return torch.linalg.vector_norm(team[i] - team[j], dim=-1).mean()
 

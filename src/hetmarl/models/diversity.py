@@ -30,8 +30,8 @@ What is compared (``SND_BASES``, the ``on`` argument):
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import torch
