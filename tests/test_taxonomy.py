@@ -152,3 +152,39 @@ def test_bad_input_is_one_line_and_exit_2(argv, words, tmp_path, capsys):
     assert len(lines) == 1 and "Traceback" not in err, err
     for w in words:
         assert w in lines[0], lines[0]
+
+
+# --------------------------------------------------------------------------- declared and sampled objectives
+@pytest.mark.parametrize("episodes", [2, 20])
+def test_a_declared_reward_flag_is_read_whatever_its_name_and_wins_over_the_sample(episodes):
+    t = taxonomy("dispersion", episodes=episodes)  # dispersion names its flag share_reward (False by default)
+    o = t.objective
+    assert (o["declared_flag"], o["declared_shared"], o["basis"], o["shared"]) == ("share_reward", False, "declared", False)
+    assert not any("B_s" in c for c in t.classes), t.classes
+    assert "the scenario declares share_reward=False" in t.report()
+
+
+def test_a_declaration_the_sample_does_not_show_is_said_not_contradicted():
+    t = taxonomy("discovery", episodes=2)  # random actions rarely cover a target: the rewards look equal
+    o = t.objective
+    assert o["declared_flag"] == "shared_reward" and o["shared"] is False and not any("B_s" in c for c in t.classes)
+    line = t.report().splitlines()[-1]
+    assert "different (B_d): the scenario declares shared_reward=False" in line and "shared (B_s)" not in line
+    if o["sampled_shared"]:
+        assert "the sample alone would say otherwise" in line
+
+
+def test_a_sampled_verdict_says_how_sure_it_is(runs, monkeypatch):
+    shared = taxonomy("het_mass", episodes=2)  # no flag: the sample decides
+    o = shared.objective
+    assert o["basis"] == "sampled" and o["declared_flag"] is None and o["shared"] and o["agreement"] == 1.0
+    assert o["undetected_share"] == pytest.approx(1 - 0.05 ** (1 / 2))
+    line = shared.report().splitlines()[-1]
+    assert "sampled (the scenario declares no flag)" in line and "of 2 episodes" in line
+    assert "a difference in more than 78% of episodes would have shown with 95% probability" in line
+    monkeypatch.setattr(TeamEnv, "shares_reward", lambda self: None)  # the same rewards, without the flag
+    different = taxonomy(runs["own_rewards"], episodes=2)
+    o = different.objective
+    assert o["basis"] == "sampled" and not o["shared"] and o["episodes_differing"] >= 1 and o["undetected_share"] is None
+    line = different.report().splitlines()[-1]
+    assert f"in {o['episodes_differing']} of 2 episodes" in line and "one unequal step is proof" in line

@@ -15,10 +15,16 @@
 - **B_s / B_d, objective**: the agents' reward signals compared step by step over rollouts (of
   the trained policy, sampled; or, for a scenario alone, of uniformly random actions). Equal on
   every step, within ``reward_tolerance``, is one shared objective (B_s); else different
-  objectives (B_d). A scenario's own ``shared_rew`` flag is reported beside, where it has one.
-  This tests the signals, which is stricter than the paper's "same reward function": a local
-  reward of the same form (each agent paying for its own collisions) shows as B_d when the
-  agents' collisions differ.
+  objectives (B_d). This tests the signals, which is stricter than the paper's "same reward
+  function": a local reward of the same form (each agent paying for its own collisions) shows as
+  B_d when the agents' collisions differ. A scenario that declares the answer (its
+  ``shared_rew``, ``shared_reward`` or ``share_reward`` flag, ``envs.SHARED_REWARD_FLAGS``) is
+  taken at its word: a declared flag wins over the sample, which is reported beside it, because
+  a sample can miss the steps where individual rewards differ (random actions rarely reach
+  the event that pays one agent alone). A sampled verdict says how sure it is: B_d needs one
+  step of proof, and is given with the share of episodes that showed a difference; B_s is given
+  with the share of episodes that, were it so often, would have shown one with 95 % probability
+  (``1 - 0.05 ** (1 / episodes)``).
 
 Whether a homogeneous model *appears* heterogeneous (behavioural typing, §5) is another
 question, for ``hetmarl typing``; here shared parameters are simply not B.
@@ -50,6 +56,8 @@ SND_FRACTION = 0.01
 """B when SND > this fraction of the action range (see the module docstring)."""
 ACTION_RANGE = 2.0
 """Range of one action dimension in the units SND is measured in: the policy's [-1, 1]."""
+MISS_PROBABILITY = 0.05
+"""A sampled B_s holds up to a share of differing episodes this unlikely to show none."""
 REWARD_TOLERANCE = 1e-5
 """Two rewards are equal when they differ by at most this, absolutely or relative to their size."""
 PHYSICAL_RESETS = 3
@@ -193,16 +201,26 @@ def _objective(env_cfg: EnvConfig, team: _Team, episodes: int, tolerance: float,
         generator = torch.Generator(device=env.device).manual_seed(round_seed)
         rewards = collect(env, model, env_cfg.episode_steps, generator, deterministic=team.deterministic)[0].rewards  # [T, E, A]
         gap = (rewards - rewards[..., :1]).abs()
-        unequal.append((gap > tolerance * rewards[..., :1].abs().clamp(min=1.0)).any(-1).flatten())
+        unequal.append((gap > tolerance * rewards[..., :1].abs().clamp(min=1.0)).any(-1))  # [T, E]
         gaps.append(gap.max())
         totals.append(rewards.sum((0, 1)))
         declared = env.shares_reward()
-    steps = torch.cat(unequal)
+    steps = torch.cat([u.flatten() for u in unequal])
+    differing = sum(int(u.any(0).sum()) for u in unequal)  # episodes with at least one unequal step
+    sampled_shared = not bool(steps.any())
+    shared = sampled_shared if declared is None else declared.shared
+    agreeing = episodes - differing if shared else differing
     return {
-        "shared": not bool(steps.any()),
-        "declared_shared": declared,
+        "shared": shared,
+        "basis": "sampled" if declared is None else "declared",
+        "declared_shared": None if declared is None else declared.shared,
+        "declared_flag": None if declared is None else declared.flag,
+        "sampled_shared": sampled_shared,
         "policy": team.description,
         "episodes": episodes,
+        "episodes_differing": differing,
+        "agreement": agreeing / episodes,
+        "undetected_share": 1 - MISS_PROBABILITY ** (1 / episodes) if sampled_shared else None,
         "steps": int(steps.numel()),
         "unequal_steps": int(steps.sum()),
         "max_difference": float(torch.stack(gaps).max()),
@@ -250,9 +268,21 @@ def _behaviour_lines(b: dict) -> list[str]:
 
 
 def _objective_lines(o: dict) -> list[str]:
-    declared = "" if o["declared_shared"] is None else f"; the scenario declares shared_rew={o['declared_shared']}"
-    if o["shared"]:
-        verdict = f"shared (B_s): rewards equal on all {o['steps']} steps"
+    name = "shared (B_s)" if o["shared"] else "different (B_d)"
+    n = o["episodes"]
+    if o["sampled_shared"]:
+        sample = f"rewards equal on all {o['steps']} steps of {n} episodes of {o['policy']}"
     else:
-        verdict = f"different (B_d): rewards differ on {o['unequal_steps']} of {o['steps']} steps (up to {o['max_difference']:.4g})"
-    return [f"  objective:      {verdict} of {o['episodes']} episodes of {o['policy']}{declared}"]
+        sample = (
+            f"rewards differ on {o['unequal_steps']} of {o['steps']} steps (up to {o['max_difference']:.4g}), "
+            f"in {o['episodes_differing']} of {n} episodes of {o['policy']}"
+        )
+    if o["basis"] == "declared":
+        agrees = "the sample agrees" if o["sampled_shared"] == o["shared"] else "the sample alone would say otherwise"
+        return [f"  objective:      {name}: the scenario declares {o['declared_flag']}={o['declared_shared']}; {agrees}: {sample}"]
+    if o["shared"]:
+        share, chance = f"{o['undetected_share']:.0%}", f"{1 - MISS_PROBABILITY:.0%}"
+        sure = f"a difference in more than {share} of episodes would have shown with {chance} probability"
+    else:
+        sure = "one unequal step is proof"
+    return [f"  objective:      {name}, sampled (the scenario declares no flag): {sample}; {sure}"]
