@@ -236,6 +236,31 @@ def test_killed_sweep_resumes_where_it_stopped(tmp_path):
     assert {p.parent.name: p.stat().st_mtime_ns for p in out.glob(f"*/{RESULT_FILE}") if p.parent.name in finished} == finished
 
 
+def test_a_ctrl_c_while_a_workers_run_is_set_up_stops_that_run(tmp_path, monkeypatch):
+    """A pool worker as run_local starts one: a Ctrl-C that comes while the run builds its env
+    and model stops the run then, not after it has trained to the end."""
+    from hetmarl import train as train_module
+    from hetmarl.sweeps import backends
+
+    real_init = train_module.Trainer.__init__
+
+    def init(self, *args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)  # the terminal's Ctrl-C reaches every worker of the pool
+        real_init(self, *args, **kwargs)
+
+    monkeypatch.setattr(train_module.Trainer, "__init__", init)
+    previous = signal.getsignal(signal.SIGINT)
+    try:
+        backends._init_worker(os.getppid())
+        run = expand(load_sweep(sweep_dict(set={**TINY_SET, "train.iterations": 3})))[0]
+        outcome = backends.run_one(run, str(tmp_path / "out"))
+        os.kill(os.getpid(), signal.SIGINT)  # idle again: a Ctrl-C passes without a trace
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert outcome.status == "failed" and "interrupted before its first iteration" in outcome.error, outcome
+    assert not (tmp_path / "out" / run.run_id / RESULT_FILE).exists()
+
+
 def test_a_failing_run_does_not_stop_the_others(tmp_path, capsys):
     # VMAS accepts the kwarg but fails on the value when it builds the world: only that run fails.
     path = tmp_path / "sweep.yaml"

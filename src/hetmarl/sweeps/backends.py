@@ -35,11 +35,23 @@ def error_line(err: BaseException) -> str:
 
 
 # --------------------------------------------------------------------------- one run
+_in_run: list[bool] = [False]  # set while ``run_one`` runs in this process: Ctrl-C then stops it
+
+
 def run_one(run: RunSpec, out: str) -> RunOutcome:
     """Train one run to completion in ``out/run_id``: resume it if it has a checkpoint, else start it.
 
-    Never raises for a bad run: the error comes back as a failed outcome.
+    Never raises for a bad run: the error comes back as a failed outcome, and so does a Ctrl-C
+    before its training loop has started (nothing to save yet).
     """
+    _in_run[0] = True
+    try:
+        return _run_one(run, out)
+    finally:
+        _in_run[0] = False
+
+
+def _run_one(run: RunSpec, out: str) -> RunOutcome:
     run_dir = Path(out) / run.run_id
     start = time.monotonic()
     worker = f"{socket.gethostname()}:{os.getpid()}"
@@ -82,6 +94,8 @@ def run_one(run: RunSpec, out: str) -> RunOutcome:
         }
         atomic_write_text(run_dir / RESULT_FILE, json.dumps(record, indent=2) + "\n")
         return RunOutcome(run, "done", run_dir, None, resumed, result.iterations, result.frames, metrics, time.monotonic() - start, worker)
+    except KeyboardInterrupt:  # while the run was being set up, before train() handles Ctrl-C itself
+        return _failed(run, run_dir, "interrupted before its first iteration; rerun the sweep to continue", start, worker, resumed)
     except Exception as err:  # noqa: BLE001 - any error of one run is reported, the sweep goes on
         return _failed(run, run_dir, error_line(err), start, worker, resumed)
 
@@ -91,10 +105,16 @@ def _failed(run: RunSpec, run_dir: Path, error: str, start: float, worker: str =
 
 
 # --------------------------------------------------------------------------- local processes
+def _sigint_in_worker(signum: int, frame) -> None:
+    """An idle worker lets Ctrl-C pass (no traceback per process); a worker with a run in flight
+    stops it at once, whether the run is still being set up or already training (train() then
+    saves its last iteration and reports itself interrupted)."""
+    if _in_run[0]:
+        raise KeyboardInterrupt
+
+
 def _init_worker(parent_pid: int) -> None:
-    # Idle workers ignore Ctrl-C (no traceback per process); train() re-arms it while training,
-    # so a run in flight saves its last iteration and reports itself interrupted.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, _sigint_in_worker)
 
     # A worker orphaned by a killed sweep would keep writing into a run directory that the
     # rerun is about to resume: exit as soon as the parent is gone.
