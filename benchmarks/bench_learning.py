@@ -22,7 +22,7 @@ from hetmarl.curriculum import Callback
 from hetmarl.envs import TeamEnv
 from hetmarl.machine import describe
 from hetmarl.presets import resolve_config
-from hetmarl.train import train
+from hetmarl.training import train
 
 EVAL_ROUNDS, EVAL_ENVS = 10, 50
 

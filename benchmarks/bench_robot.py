@@ -36,7 +36,7 @@ from hetmarl.deploy.transport import Endpoints
 from hetmarl.deploy.world import SimWorld, world_config
 from hetmarl.machine import describe
 from hetmarl.presets import resolve_config
-from hetmarl.train import train
+from hetmarl.training import train
 
 TINY = ["train.iterations=1", "ppo.epochs=1", "ppo.batch_size=400", "ppo.minibatch_size=400", "train.update_threads=1"]
 

@@ -24,7 +24,8 @@ from hetmarl.models.diversity import snd, spread_sample
 from hetmarl.ppo import collect
 from hetmarl.presets import resolve_config
 from hetmarl.threads import torch_threads
-from hetmarl.train import SND_OBSERVATIONS, Trainer
+from hetmarl.training import Trainer
+from hetmarl.training.trainer import SND_OBSERVATIONS
 
 
 def median_seconds(repeats: int, fn, *args) -> tuple[float, float]:

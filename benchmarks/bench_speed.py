@@ -30,7 +30,6 @@ import time
 
 import torch
 
-from hetmarl.collection import num_envs_for
 from hetmarl.envs import TeamEnv
 from hetmarl.machine import describe, product_rates, seconds_per_call
 from hetmarl.models import build_model
@@ -39,7 +38,8 @@ from hetmarl.ppo import collect
 from hetmarl.ppo.update import clip_gradients, ppo_loss, split_parameters, update
 from hetmarl.presets import resolve_config
 from hetmarl.threads import torch_threads, usable_cores
-from hetmarl.train import Trainer
+from hetmarl.training import Trainer
+from hetmarl.training.sizing import num_envs_for
 
 
 def raw_steps_per_s(env: TeamEnv, steps: int) -> float:
@@ -77,9 +77,6 @@ def main() -> None:
     ap.add_argument("--update-only", action="store_true", help="time only the update, every variant on one shared paper batch")
     ap.add_argument("--profile", action="store_true", help="print a breakdown of one minibatch step of the update per variant")
     args = ap.parse_args()
-    if any(o.startswith("train.collect_ahead") for o in [*args.set, *sum(args.compare, [])]):
-        # Its worker keeps collecting between its iterations and would slow the variants it alternates with.
-        ap.error("train.collect_ahead cannot alternate with other trainers here: use benchmarks/bench_ahead.py")
     torch.set_num_threads(1)
     print(f"machine: {describe()}")
 

@@ -32,7 +32,7 @@ import torch
 from hetmarl.machine import describe
 from hetmarl.models.gnn import neighbourhood
 from hetmarl.presets import resolve_config
-from hetmarl.train import Trainer
+from hetmarl.training import Trainer
 
 FORMS = ("dense", "sparse")
 

@@ -29,7 +29,7 @@ import torch
 
 from hetmarl.evaluate import load_run
 from hetmarl.machine import describe
-from hetmarl.train import Trainer
+from hetmarl.training import Trainer
 
 VARIANTS = {
     "baseline": {},

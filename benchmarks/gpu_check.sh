@@ -12,7 +12,7 @@
 #      pip cannot resolve offline, e.g. a requirement of the image's own torch that the image does
 #      not meet, the wheels of the distributions not installed go in with --no-deps, and the
 #      pyproject requirements are checked after);
-#   2. speed: the whole training loop (collection + PPO update, hetmarl.train.Trainer, what
+#   2. speed: the whole training loop (collection + PPO update, hetmarl.training.Trainer, what
 #      `hetmarl train` runs) on GPU_CHECK_DEVICE with VMAS on that device, per scenario x model x
 #      width x number of environments: the paper preset, batch = envs x episode steps, minibatch =
 #      batch / 14 (the paper preset's 14 minibatches of an epoch, so every row runs the preset's
@@ -336,7 +336,7 @@ def cmd_speed(args):
     import torch
 
     from hetmarl.presets import resolve_config
-    from hetmarl.train import Trainer
+    from hetmarl.training import Trainer
 
     cuda = args.device == "cuda"
     sync = torch.cuda.synchronize if cuda else (lambda: None)
@@ -408,8 +408,6 @@ def cmd_speed(args):
                 row["status"] = "out of memory" if oom else f"error: {type(err).__name__}: {text[0] if text else ''}"
                 print(row["status"], flush=True)
             finally:
-                if trainer is not None:
-                    trainer.close()
                 del trainer
                 gc.collect()
                 if cuda:
@@ -695,7 +693,7 @@ rc=0
 import os, platform, sys
 
 import torch, vmas, yaml  # noqa: F401
-import hetmarl.train  # noqa: F401
+import hetmarl.training  # noqa: F401
 
 cuda = f"CUDA {torch.version.cuda}, {torch.cuda.get_device_name(0)}" if torch.cuda.is_available() else "no CUDA device"
 print(f"torch {torch.__version__} ({cuda}), vmas {getattr(vmas, '__version__', '?')}, Python {platform.python_version()}, "

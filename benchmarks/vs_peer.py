@@ -37,10 +37,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from hetmarl.collection import num_envs_for
 from hetmarl.envs.registry import spec_for
 from hetmarl.machine import describe, product_rates
 from hetmarl.presets import resolve_config
+from hetmarl.training.sizing import num_envs_for
 
 ROOT = Path(__file__).resolve().parent.parent
 PEER_VENV = ROOT / ".peer"

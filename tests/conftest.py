@@ -34,7 +34,7 @@ def exported_runs(tmp_path_factory, cases: dict):
     """``get(case) -> (run dir, export dir)`` for ``cases[case] = (scenario, family, overrides)``:
     a one-iteration run and its ``hetmarl export``, each built when first asked for."""
     from hetmarl.cli import main
-    from hetmarl.train import train
+    from hetmarl.training import train
 
     built = {}
 

@@ -23,7 +23,7 @@ from hetmarl.evaluate import evaluate, load_run, policy_for
 from hetmarl.logger import read_metrics
 from hetmarl.ppo.update import Batch, update
 from hetmarl.presets import resolve_config
-from hetmarl.train import train
+from hetmarl.training import train
 
 TINY = ["ppo.batch_size=800", "ppo.minibatch_size=400", "ppo.epochs=2", "train.iterations=2"]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -17,33 +17,35 @@ import hetmarl
 ROOT = Path(hetmarl.__file__).parent
 
 # Floor of each module, by longest matching prefix; a module imports only from its floor or below.
+# The simulator (envs), the networks (models), the algorithm (ppo) and the training loop (training)
+# are floors of their own, in that order.
 FLOORS = {
-    "hetmarl": 0,  # the package's own __init__ (imports nothing)
     "hetmarl.errors": 1,
     "hetmarl.config": 1,
     "hetmarl.config_text": 1,
     "hetmarl.threads": 2,
     "hetmarl.machine": 2,
-    "hetmarl.envs": 2,
-    "hetmarl.models": 2,
-    "hetmarl.ppo": 2,
     "hetmarl.checkpoint": 2,
     "hetmarl.logger": 2,
     "hetmarl.curriculum": 2,
-    "hetmarl.presets": 3,
-    "hetmarl.rundir": 3,
-    "hetmarl.collection": 3,
-    "hetmarl.collection_worker": 3,
-    "hetmarl.train": 4,
-    "hetmarl.evaluate": 4,
-    "hetmarl.render": 4,
-    "hetmarl.analysis": 5,
-    "hetmarl.deploy": 5,
-    "hetmarl.plots": 5,
-    "hetmarl.sweeps": 6,
-    "hetmarl.paper": 6,
-    "hetmarl.cli": 7,
-    "hetmarl.__main__": 8,
+    "hetmarl.envs": 3,
+    "hetmarl.models": 4,
+    "hetmarl.ppo": 5,
+    "hetmarl.presets": 6,
+    "hetmarl.rundir": 6,
+    "hetmarl.config_table": 7,
+    "hetmarl.training": 7,
+    "hetmarl.evaluate": 7,
+    "hetmarl.render": 7,
+    "hetmarl.api": 8,
+    "hetmarl.analysis": 8,
+    "hetmarl.deploy": 8,
+    "hetmarl.plots": 8,
+    "hetmarl.sweeps": 9,
+    "hetmarl.paper": 9,
+    "hetmarl.cli": 10,
+    "hetmarl.__main__": 11,
+    "hetmarl": 12,  # the package's front door (``__init__``: the public API, imported lazily)
 }
 MAX_LINES = 400
 
@@ -86,15 +88,36 @@ def imported_modules(module: str) -> set[str]:
 GRAPH = {m: imported_modules(m) for m in MODULES}
 
 
-def test_every_module_has_a_floor():
-    assert all(floor_of(m) >= 0 for m in MODULES)
-    assert floor_of("hetmarl.analysis.verdicts") == 5 and floor_of("hetmarl.cli.study") == 7
+def test_every_module_has_a_floor_of_its_own():
+    # Only the package's __init__ may fall back on the top floor of "hetmarl".
+    unplaced = [m for m in MODULES if m != "hetmarl" and not any(m == k or m.startswith(k + ".") for k in FLOORS if k != "hetmarl")]
+    assert not unplaced
+    assert floor_of("hetmarl.analysis.verdicts") == 8 and floor_of("hetmarl.cli.study") == 10
+
+
+def test_envs_models_ppo_and_training_are_floors_in_that_order():
+    floors = [floor_of(f"hetmarl.{p}") for p in ("envs", "models", "ppo", "training")]
+    assert floors == sorted(set(floors))
+
+
+def test_the_collectors_build_on_the_interface_and_only_the_trainer_picks_one():
+    assert GRAPH["hetmarl.training.collector"].isdisjoint({"hetmarl.training.segments", "hetmarl.training.trainer"})
+    assert "hetmarl.training.collector" in GRAPH["hetmarl.training.segments"]
+    assert "hetmarl.training.segments" not in GRAPH["hetmarl.training.run"]
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_imports_run_down_the_floors_only(module):
-    up = sorted(t for t in GRAPH[module] if floor_of(t) > floor_of(module))
+    # ``import hetmarl`` (for ``__version__``) runs no hetmarl import: the front door's are lazy (below).
+    up = sorted(t for t in GRAPH[module] if floor_of(t) > floor_of(module) and t != "hetmarl")
     assert not up, f"{module} (floor {floor_of(module)}) imports from higher floors: {up}"
+
+
+def test_the_front_door_imports_nothing_of_hetmarl_when_imported():
+    # Its names come from their homes when first asked for; the imports it shows type checkers are guarded.
+    tree = ast.parse(MODULES["hetmarl"].read_text())
+    eager = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom)) and "hetmarl" in ast.dump(n)]
+    assert not eager
 
 
 def test_config_is_the_ground_floor():
@@ -124,8 +147,8 @@ def test_there_is_no_import_circle():
 
 
 def test_the_graph_sees_late_imports():
-    # cli.running imports train inside its handler: the walk must find it, or the checks above mean little.
-    assert "hetmarl.train" in GRAPH["hetmarl.cli.running"]
+    # cli.running imports training inside its handler: the walk must find it, or the checks above mean little.
+    assert "hetmarl.training" in GRAPH["hetmarl.cli.running"]
     assert "hetmarl.presets" in GRAPH["hetmarl.cli.running"]
 
 

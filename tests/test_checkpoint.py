@@ -12,7 +12,7 @@ from hetmarl.envs import TeamEnv
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import load_run, policy_for
 from hetmarl.logger import read_metrics
-from hetmarl.train import Trainer, TrainingInterrupted, train
+from hetmarl.training import Trainer, TrainingInterrupted, train
 
 
 def comparable(rows):

@@ -95,7 +95,7 @@ def test_presets_only_name_existing_keys():
 def test_auto_device_is_cuda_exactly_when_cuda_is_available(monkeypatch):
     import torch
 
-    from hetmarl.train import resolve_device
+    from hetmarl.training.trainer import resolve_device
 
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
     assert resolve_device("auto") == torch.device("cuda") and resolve_device("cpu") == torch.device("cpu")
@@ -103,3 +103,16 @@ def test_auto_device_is_cuda_exactly_when_cuda_is_available(monkeypatch):
     assert resolve_device("auto") == torch.device("cpu")
     with pytest.raises(HetmarlError, match="no CUDA device"):
         resolve_device("cuda")
+
+
+def test_a_removed_key_reads_at_its_off_value_and_is_one_line_otherwise():
+    from hetmarl.config_text import config_from_dict
+
+    cfg = resolve_config("het_mass", "fast")
+    data = cfg.to_dict()
+    data["train"] |= {"collect_workers": 1, "collect_ahead": False}  # as a config.yaml of an older run holds them
+    assert config_from_dict(data) == cfg
+    for key, value in (("collect_workers", 2), ("collect_ahead", True)):
+        with pytest.raises(HetmarlError) as err:
+            config_from_dict(cfg.to_dict() | {"train": cfg.to_dict()["train"] | {key: value}})
+        assert f"train.{key}={value!r}" in str(err.value) and "no longer" in str(err.value) and "\n" not in str(err.value)

@@ -24,7 +24,7 @@ from hetmarl.deploy import load_export
 from hetmarl.deploy.calib_log import MIN_STEPS, read_log
 from hetmarl.paper.scales import SCALE_DIR
 from hetmarl.presets import resolve_config
-from hetmarl.train import train
+from hetmarl.training import train
 from test_calibrate import EXAMPLE, MAX_DELAY, TOPICS, write_bag
 
 TINY = ["env.max_steps=50", "ppo.batch_size=100", "ppo.minibatch_size=50", "ppo.epochs=1", "train.iterations=1", "train.update_threads=1"]

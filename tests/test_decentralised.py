@@ -145,7 +145,7 @@ def test_old_checkpoints_one_float_is_given_to_every_agent():
 
 
 def test_a_trainer_loads_an_old_checkpoints_single_kl_coefficient(tiny):
-    from hetmarl.train import Trainer
+    from hetmarl.training import Trainer
 
     trainer = Trainer(tiny())  # hetgppo on het_mass: two agents, a coefficient each
     assert trainer.kl_coeff.shape == (2,)

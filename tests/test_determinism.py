@@ -2,7 +2,7 @@
 
 from conftest import tiny_config
 from hetmarl.logger import read_metrics
-from hetmarl.train import train
+from hetmarl.training import train
 from test_checkpoint import comparable
 
 

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-import hetmarl.collection_worker as collection_module
+import hetmarl.training.collector as collector_module
 from conftest import tiny_config
 from hetmarl.analysis.snd import measure_snd, snd
 from hetmarl.config import ModelConfig
@@ -13,7 +13,7 @@ from hetmarl.models import ActorCritic
 from hetmarl.models.dico import diversity_scale
 from hetmarl.rundir import RunDir
 from hetmarl.sweeps import run_sweep
-from hetmarl.train import Trainer
+from hetmarl.training import Trainer
 
 A, OBS, ACT = 3, 8, 2
 
@@ -82,14 +82,14 @@ def trained_team(monkeypatch, target: float, iterations: int = 4):
     extra = [f"model.snd_target={target}", "model.snd_tau=0.1", "ppo.batch_size=1200", "ppo.minibatch_size=200", "ppo.epochs=8"]
     trainer = Trainer(tiny_config(model="dico", extra=extra))
     batches = []
-    real_collect = collection_module.collect_segment
+    real_collect = collector_module.collect
 
     def recording(*args, **kwargs):
-        rollout, episodes, carry = real_collect(*args, **kwargs)
+        rollout, episodes = real_collect(*args, **kwargs)
         batches.append(rollout.obs.flatten(0, 1))
-        return rollout, episodes, carry
+        return rollout, episodes
 
-    monkeypatch.setattr(collection_module, "collect_segment", recording)
+    monkeypatch.setattr(collector_module, "collect", recording)
     for _ in range(iterations):
         trainer.run_iteration()
     return trainer.model, batches[-1]
@@ -132,7 +132,7 @@ def test_a_resumed_dico_run_replays_the_uninterrupted_one(tmp_path):
     # The estimate is model state, moved only by measurements that draw no random numbers.
     from hetmarl.checkpoint import CheckpointDir, load_checkpoint
     from hetmarl.logger import read_metrics
-    from hetmarl.train import train
+    from hetmarl.training import train
     from test_checkpoint import comparable
 
     extra = ["model.snd_target=0.3", "train.iterations=2"]

@@ -19,7 +19,7 @@ from hetmarl.logger import read_metrics
 from hetmarl.models import build_model
 from hetmarl.models.diversity import per_agent_parameters
 from hetmarl.ppo import collect
-from hetmarl.train import train
+from hetmarl.training import train
 
 SHORT = ["env.max_steps=50"]  # 16 envs x 50 steps per tiny batch: quick episodes for every measure
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -14,7 +14,7 @@ from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import evaluate
 from hetmarl.logger import read_metrics
 from hetmarl.threads import sigint_deferred, torch_threads
-from hetmarl.train import train
+from hetmarl.training import train
 from test_checkpoint import comparable
 
 

@@ -15,7 +15,8 @@ from hetmarl.envs.scripted import scripted_give_way
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import play
 from hetmarl.presets import resolve_config
-from hetmarl.train import _episode_mean, train
+from hetmarl.training import train
+from hetmarl.training.trainer import episode_mean
 
 PLAIN_JOINT_PASSAGE = [
     "env.kwargs.collision_reward=0",
@@ -195,9 +196,9 @@ def test_crossing_rot_reports_the_rods_orientation_on_the_step_it_crosses(horizo
 
 def test_crossing_rot_averages_only_over_episodes_that_crossed():
     values = torch.tensor([0.9, 0.0, 0.5])
-    assert _episode_mean(values, torch.tensor([True, False, True]), True) == pytest.approx(0.7)
-    assert math.isnan(_episode_mean(values, torch.tensor([False, False, False]), True))
-    assert _episode_mean(values, None, False) == pytest.approx(1.4 / 3)
+    assert episode_mean(values, torch.tensor([True, False, True]), True) == pytest.approx(0.7)
+    assert math.isnan(episode_mean(values, torch.tensor([False, False, False]), True))
+    assert episode_mean(values, None, False) == pytest.approx(1.4 / 3)
 
 
 def test_a_short_joint_passage_size_training_logs_crossing_rot(tmp_path):

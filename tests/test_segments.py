@@ -1,4 +1,4 @@
-"""``ppo.rollout_steps``: episodes that go on across iterations, and a resume that stays exact."""
+"""``ppo.rollout_steps`` (``training.segments``): episodes that go on across iterations, and a resume that stays exact."""
 
 import math
 
@@ -7,16 +7,17 @@ import torch
 
 from conftest import tiny_config
 from hetmarl.checkpoint import CheckpointDir, load_checkpoint
-from hetmarl.collection import iteration_seed, num_envs_for
 from hetmarl.curriculum import Callback
 from hetmarl.envs import TeamEnv
 from hetmarl.envs.scripted import scripted_give_way
 from hetmarl.errors import HetmarlError
 from hetmarl.logger import read_metrics
 from hetmarl.models import build_model
-from hetmarl.ppo import Carry, collect, collect_segment, staggered_start
+from hetmarl.ppo import Carry, collect, collect_rollout
 from hetmarl.presets import resolve_config
-from hetmarl.train import Trainer, TrainingInterrupted, train
+from hetmarl.training import Trainer, TrainingInterrupted, iteration_seed, train
+from hetmarl.training.segments import SegmentCollector, staggered_start
+from hetmarl.training.sizing import num_envs_for
 from test_checkpoint import InterruptAt, comparable  # read_metrics gives one NaN object, so rows compare equal
 
 HALF = ["ppo.rollout_steps=100"]  # het_mass episodes are 200 steps: segments of 2 iterations
@@ -30,8 +31,8 @@ def test_a_rollout_split_in_two_continues_the_same_episodes():
     env.seed(5)
     whole, whole_stats = collect(env, model, 200, None, deterministic=True)
     env.seed(5)
-    first, first_stats, carry = collect_segment(env, model, 100, None, True, time_limit=200, continues=True)
-    second, second_stats, end = collect_segment(env, model, 100, None, True, carry=carry, time_limit=200)
+    first, first_stats, carry = collect_rollout(env, model, 100, None, True, time_limit=200, continues=True)
+    second, second_stats, end = collect_rollout(env, model, 100, None, True, carry=carry, time_limit=200)
     assert end is None and len(first_stats.returns) == 0  # nothing ended at the cut
     for key in ("obs", "actions", "rewards", "values"):
         torch.testing.assert_close(torch.cat([getattr(first, key), getattr(second, key)]), getattr(whole, key), rtol=0, atol=0)
@@ -51,7 +52,7 @@ def test_a_staggered_start_spreads_the_episodes_over_the_segment_and_each_env_fi
     assert carry.ep_length.tolist() == [0, 50, 100, 150] * 2 and carry.ep_whole is not None and bool(carry.ep_whole.all())
     ended = []
     for j in range(4):
-        _, stats, carry = collect_segment(env, model, 50, sampler, False, carry, 200, continues=j < 3)
+        _, stats, carry = collect_rollout(env, model, 50, sampler, False, carry, 200, continues=j < 3)
         ended.append(len(stats.returns))
     # Rollout j ends the episodes that were 150 - 50 j steps old; those restarted after them are cut.
     assert ended == [2, 2, 2, 2] and carry is None
@@ -63,7 +64,7 @@ def test_an_episode_restarted_in_place_is_not_counted_when_its_time_limit_cuts_i
     model = build_model(cfg.model, env)
     no = torch.zeros(2, dtype=torch.bool)
     start = Carry(env.reset(), torch.zeros(2, env.n_agents), no, torch.tensor([150, 150]), {}, torch.tensor([True, False]))
-    _, stats, carry = collect_segment(env, model, 50, None, True, start, 200, continues=True)
+    _, stats, carry = collect_rollout(env, model, 50, None, True, start, 200, continues=True)
     assert len(stats.returns) == 1  # both reached the limit; only the whole one was an episode
     assert carry is not None and carry.ep_length.tolist() == [0, 0] and carry.ep_whole is not None and bool(carry.ep_whole.all())
 
@@ -80,7 +81,9 @@ def test_a_termination_in_the_warm_up_restarts_the_env_without_moving_its_time_l
 def test_shorter_rollouts_fill_the_batch_with_more_environments():
     whole, half = tiny_config(), tiny_config(extra=HALF)
     assert num_envs_for(half) == 2 * num_envs_for(whole)
-    assert Trainer(half).segment == 2 and Trainer(whole).segment == 1
+    collector = Trainer(half).collector
+    assert isinstance(collector, SegmentCollector) and collector.segment == 2
+    assert not isinstance(Trainer(whole).collector, SegmentCollector)
 
 
 @pytest.mark.parametrize("steps, words", [(120, ["ppo.rollout_steps=120", "env.max_steps=200", "100"]), (0, ["ppo.rollout_steps", ">= 1"])])
@@ -105,9 +108,10 @@ def test_checkpoints_inside_a_segment_hold_its_collections_so_far_and_at_its_end
     states = {s["iteration"]: s for s in map(load_checkpoint, (tmp_path / "run" / "checkpoints").glob("iter_*.pt"))}
     assert sorted(states) == [1, 2, 3, 4, 5]  # every iteration is a resume point
     # Segments of 2 iterations: after iteration 1 or 3 one collection is in progress, after 2 or 4 none.
-    assert [len(states[i]["collection_since_reset"]) for i in sorted(states)] == [1, 0, 1, 0, 1]
-    record = states[3]["collection_since_reset"][0]
-    assert record["seed"] == iteration_seed(0, 2) and record["shape"] == [100, 200, 2]  # iteration 3 collected from a staggered start
+    assert [len(states[i]["collector"]["since_reset"]) for i in sorted(states)] == [1, 0, 1, 0, 1]
+    record = states[3]["collector"]["since_reset"][0]
+    assert record["seed"] == iteration_seed(0, 2)  # iteration 3 collected from a staggered start
+    assert record["weights"].keys() == states[3]["model"].keys()
 
 
 def test_interrupt_inside_a_segment_saves_the_last_iteration_and_resume_replays_the_segment_exactly(tmp_path):
@@ -159,7 +163,7 @@ def test_a_resume_inside_a_segment_without_its_replay_would_not_be_exact(tmp_pat
     expected = read_metrics(full.run_dir / "metrics.csv")[3]
     for drop, same in ((False, True), (True, False)):
         trainer = Trainer(tiny_config(extra=cfg))
-        trainer.load_state_dict(state | ({"collection_since_reset": []} if drop else {}))
+        trainer.load_state_dict(state | ({"collector": {}} if drop else {}))
         got = trainer.run_iteration()
         assert (got["train/policy_loss"] == expected["train/policy_loss"]) is same
 
@@ -168,8 +172,8 @@ def test_longer_segments_count_each_envs_episode_where_each_round_of_episodes_en
     # Two episodes per env between seeded resets: segments of 4 iterations, one warm-up each, and
     # every 2 iterations (a round) each env has completed one more whole episode.
     result = train(tiny_config(extra=[*HALF, "ppo.segment_episodes=2", "train.iterations=4"]), out=tmp_path / "run", tensorboard=False)
-    trainer = Trainer(tiny_config(extra=[*HALF, "ppo.segment_episodes=2"]))
-    assert (trainer.segment, trainer.round) == (4, 2)
+    collector = Trainer(tiny_config(extra=[*HALF, "ppo.segment_episodes=2"])).collector
+    assert isinstance(collector, SegmentCollector) and (collector.segment, collector.round) == (4, 2)
     rows = read_metrics(result.run_dir / "metrics.csv")
     assert [r["rollout/episodes"] for r in rows] == [0.0, 8.0, 0.0, 8.0]  # 8 envs, one whole episode each per round
     assert math.isfinite(rows[1]["rollout/reward_mean"]) and math.isfinite(rows[3]["rollout/reward_mean"])
@@ -196,3 +200,20 @@ def test_segment_episodes_needs_segments_and_a_positive_count(extra, words):
     with pytest.raises(HetmarlError) as err:
         tiny_config(extra=extra)
     assert all(w in str(err.value) for w in words) and "\n" not in str(err.value)
+
+
+def test_a_format_1_checkpoint_inside_a_segment_resumes_exactly(tmp_path):
+    # Format 1 kept the segment's records under collection_since_reset, each with its weights
+    # under "state" and its shape; load_checkpoint reads it as format 2.
+    cfg = [*HALF, "train.iterations=4", "train.checkpoint_every=1", "train.keep_checkpoints=4"]
+    full = train(tiny_config(extra=cfg), out=tmp_path / "full", tensorboard=False)
+    path = tmp_path / "full" / "checkpoints" / "iter_000003.pt"
+    state = load_checkpoint(path)
+    (record,) = state.pop("collector")["since_reset"]
+    old = {"seed": record["seed"], "state": record["weights"], "overrides": record["overrides"], "shape": [100, 200, 2]}
+    torch.save(state | {"format_version": 1, "collection_since_reset": [old], "collection_pending": None}, path)
+    assert load_checkpoint(path)["collector"]["since_reset"][0]["seed"] == record["seed"]
+    trainer = Trainer(tiny_config(extra=cfg))
+    trainer.load_state_dict(load_checkpoint(path))
+    got = trainer.run_iteration()
+    assert got["train/policy_loss"] == read_metrics(full.run_dir / "metrics.csv")[3]["train/policy_loss"]

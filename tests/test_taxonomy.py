@@ -10,7 +10,7 @@ from hetmarl.analysis.taxonomy import ACTION_RANGE, SND_FRACTION, classify, taxo
 from hetmarl.cli import main
 from hetmarl.envs import TeamEnv
 from hetmarl.presets import resolve_config
-from hetmarl.train import train
+from hetmarl.training import train
 
 SHORT = ["env.max_steps=50", "ppo.batch_size=100", "ppo.minibatch_size=50", "train.iterations=1"]
 

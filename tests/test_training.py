@@ -5,7 +5,7 @@ import pytest
 from hetmarl.curriculum import GiveWayCollisionCurriculum
 from hetmarl.evaluate import evaluate
 from hetmarl.presets import resolve_config
-from hetmarl.train import Trainer, train
+from hetmarl.training import Trainer, train
 
 
 def test_het_mass_reward_measurably_improves(tmp_path):
@@ -63,7 +63,7 @@ TINY_GIVE_WAY = ["env.max_steps=20", "ppo.batch_size=40", "ppo.minibatch_size=40
 
 def test_a_solved_task_stops_training_with_a_checkpoint(tmp_path):
     from hetmarl.logger import read_metrics
-    from hetmarl.train import STOP_WINDOW
+    from hetmarl.training import STOP_WINDOW
 
     # Success 0 always reaches a threshold of 0: the run stops once STOP_WINDOW iterations reached it.
     cfg = resolve_config("give_way", "fast", overrides=[*TINY_GIVE_WAY, "train.stop_at_success=0.0", "train.checkpoint_every=100"])

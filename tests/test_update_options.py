@@ -9,8 +9,9 @@ from hetmarl.envs import TeamEnv
 from hetmarl.machine import bf16_native
 from hetmarl.models import build_model
 from hetmarl.ppo import collect, make_batch
-from hetmarl.ppo.update import make_loss_fn, ppo_loss, update
-from hetmarl.train import Trainer
+from hetmarl.ppo.update import ppo_loss, update
+from hetmarl.training import Trainer
+from hetmarl.training.loss_fn import make_loss_fn
 
 
 def team(model="hetgppo", hidden=32):

@@ -16,7 +16,9 @@ import torch
 
 from hetmarl.errors import HetmarlError, first_line
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: the collector's state under ``collector``. 1 kept it under ``collection_since_reset`` and
+``collection_pending``; ``load_checkpoint`` reads both."""
 REQUIRED_KEYS = ("format_version", "iteration", "frames", "model", "optimizer", "kl_coeff", "signature", "config")
 _ITER_FILE = re.compile(r"iter_(\d{6,})\.pt$")
 
@@ -78,9 +80,23 @@ def load_checkpoint(path: str | Path) -> dict:
         raise HetmarlError(f"checkpoint {str(path)!r} is corrupt or not a hetmarl checkpoint ({first_line(err)})") from None
     if not isinstance(state, dict) or any(k not in state for k in REQUIRED_KEYS):
         raise HetmarlError(f"checkpoint {str(path)!r} is not a hetmarl checkpoint (missing keys)")
+    if state["format_version"] == 1:
+        state = _from_format_1(state, path)
     if state["format_version"] != FORMAT_VERSION:
-        raise HetmarlError(f"checkpoint {str(path)!r} has format {state['format_version']}, this hetmarl reads {FORMAT_VERSION}")
+        raise HetmarlError(f"checkpoint {str(path)!r} has format {state['format_version']}, this hetmarl reads 1 and {FORMAT_VERSION}")
     return state
+
+
+def _from_format_1(state: dict, path: Path) -> dict:
+    """A format-1 checkpoint in format 2: the records of a segment's collections move under
+    ``collector``, and their weights from ``state`` to ``weights``; the earliest format-1 files
+    lack ``elapsed_s`` (0) and ``callbacks`` (none)."""
+    if state.get("collection_pending") is not None:
+        raise HetmarlError(f"checkpoint {str(path)!r} was collecting ahead (train.collect_ahead), which this hetmarl no longer has")
+    records = [{"seed": r["seed"], "weights": r["state"], "overrides": r["overrides"]} for r in state.get("collection_since_reset", [])]
+    rest = {k: v for k, v in state.items() if k not in ("collection_since_reset", "collection_pending")}
+    collector = {"since_reset": records} if records else {}
+    return {"elapsed_s": 0.0, "callbacks": []} | rest | {"format_version": FORMAT_VERSION, "collector": collector}
 
 
 def _iteration_of(path: Path) -> int:

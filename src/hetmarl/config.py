@@ -48,8 +48,8 @@ class EnvConfig:
     """[start, stop) of the absolute velocity in an agent's observation. None: declared layout."""
     pos_node_feature: bool | None = None
     """Append a copy of the absolute position to the node features, with its own observation
-    noise (VMAS <= 1.3.3's give_way emitted [pos, vel, pos]); translation invariance then holds
-    for the edges only. None: the scenario's default (on for give_way, off elsewhere)."""
+    noise, as the paper's give_way observed it; translation invariance then holds for the edges
+    only. None: the scenario's default (on for give_way, off elsewhere)."""
 
     @property
     def episode_steps(self) -> int:
@@ -64,8 +64,7 @@ class ModelConfig:
     name: str = "hetgppo"
     """Model family: gppo, hetgppo, ippo, gppo-index, mappo, dico (see ``hetmarl.models``)."""
     hidden: int = 48
-    """Width of every hidden layer. The paper preset uses the authors' 128; 48 solves the paper's
-    scenarios at a fraction of the cost on a CPU (docs/performance.md)."""
+    """Width of every hidden layer (the paper preset: the authors' 128)."""
     encoder_layers: int = 1
     """Layers of the observation encoder (observation -> z_i)."""
     message_layers: int = 1
@@ -82,31 +81,30 @@ class ModelConfig:
     aggregation: str = "sum"
     """How messages from the neighbourhood are combined: sum or mean."""
     neighbours: str = "auto"
-    """dense (all agents candidate senders, masked by range: cost ~ n_agents²), sparse (each receiver's ``max_neighbours``
-    nearest in range: ~ n_agents x K; exact while none has more in range) or auto (sparse from 16 agents with env.comm_range)."""
+    """dense (every agent a candidate sender, masked by range: cost ~ n_agents²), sparse (each
+    receiver's ``max_neighbours`` nearest in range: ~ n_agents x K) or auto (sparse from 16 agents
+    with ``env.comm_range``)."""
     max_neighbours: int = 8
     """The sparse form's K: at most this many messages per receiver, from its nearest in range."""
     init_std: float = 1.0
     """Initial action std, in units of each agent's action range (1.0 explores all of it)."""
     snd_target: float = -1.0
-    """``dico`` only: the team's SND (System Neural Diversity, the mean pairwise W2 distance of
-    the agents' action distributions) that DiCo holds it at, in the policy's normalised action
-    units (before each agent's ``u_range``, the units of ``hetero/snd``). 0: a homogeneous team;
-    negative: unconstrained (the deviations act unscaled). The other families ignore it."""
+    """``dico`` only: the team's SND (mean pairwise W2 distance of the agents' action
+    distributions) that DiCo holds, in normalised action units (those of ``hetero/snd``). 0: a
+    homogeneous team; negative: unconstrained."""
     snd_tau: float = 0.01
-    """``dico`` only: weight of each new measurement in the running SND estimate the deviations are
-    scaled by, one soft update per gradient step (0.01: the authors', whose iterations take hundreds
-    of steps). The estimate lags deviations that grow, and the team's SND overshoots the target by
-    about that lag: with a few dozen steps an iteration (fast preset) 0.1 keeps up (``models.dico``)."""
+    """``dico`` only: weight of each new measurement in the running SND estimate, one soft update
+    per gradient step (the authors' 0.01 suits hundreds of steps an iteration; with the fast
+    preset's few dozen, 0.1 keeps up)."""
 
 
 @dataclass
 class PPOConfig:
     batch_size: int = 60_000
-    """Environment steps collected per iteration (rounded up to whole episodes)."""
+    """Environment steps collected per iteration (rounded up to whole rollouts)."""
     rollout_steps: int | None = None
-    """Steps per env per iteration, a divisor of ``env.max_steps``, episodes going on across iterations
-    (docs/performance.md, Speed options); None: one whole episode. ``segment_episodes``: how many between resets."""
+    """Steps per environment per iteration, a divisor of ``env.max_steps``; episodes go on across
+    iterations (``training.segments``). None: one whole episode."""
     segment_episodes: int = 1
     """With ``rollout_steps``: episodes per env between two seeded resets (each with a warm-up)."""
     minibatch_size: int = 4_096
@@ -146,28 +144,14 @@ class TrainConfig:
     """auto (cuda when present), cpu or cuda. Simulation and learning share the device."""
     threads: int = 1
     """torch CPU threads while collecting (1 is fastest: simulator steps are many small ops)."""
-    collect_workers: int = 1
-    """Processes that collect each iteration's batch, each simulating a share of the environments
-    (this one included; CPU only). The gain grows with the environments per iteration and is none
-    for whole episodes (docs/performance.md has the measured figures).
-    Each share has its own seed: a run's numbers depend on it, and a resume keeps it (collection.py)."""
-    collect_ahead: bool = False
-    """Collect the next iteration's batch in worker processes while this iteration's update runs,
-    with the policy from before that update, so collection and update use the cores at once (CPU
-    only; the update then gets the cores the workers leave). The batch is one update older than the
-    policy: its clip and KL are taken against the current policy, each sample weighted by
-    pi_current / pi_collector, and its advantages come from the current critic's values
-    (``ppo.update.proximal``). A run's numbers change with it (README,
-    Performance, has the measured effect); a resume keeps it exact (collection.py)."""
     update_threads: int | None = None
-    """torch CPU threads for the PPO update. None: every usable core, recorded in config.yaml when a
-    run starts (it changes summation order, so a resume keeps it). Sweeps use 1 per run: two
-    trainings that each use every core run many times slower."""
+    """torch CPU threads for the PPO update. None: every usable core, recorded in config.yaml when
+    the run starts (it changes summation order, so a resume keeps it). Sweeps use 1 per run."""
     precision: str = "fp32"
-    """The update's forward pass: fp32, bf16 (autocast; loss, gradients and Adam's state stay float32)
-    or auto (bf16 where the hardware has it natively: AVX-512 BF16 / AMX, or CUDA)."""
+    """The update's forward pass: fp32, bf16 (autocast; loss, gradients and Adam's state stay
+    float32) or auto (bf16 where the hardware has it natively)."""
     compile: bool = False
-    """torch.compile the update's minibatch loss (it compiles for tens of seconds when a run starts; docs/performance.md)."""
+    """torch.compile the update's minibatch loss (compiled when the run starts; on CPU it needs a C++ compiler)."""
     checkpoint_every: int = 10
     """Write a checkpoint every N iterations (and always at the end)."""
     keep_checkpoints: int = 3
@@ -177,16 +161,15 @@ class TrainConfig:
     curriculum: str = "none"
     """Per-iteration curriculum: none, or give_way_collision (paper appendix B)."""
     wandb: str | None = None
-    """Weights & Biases project to also log the metrics to. None: off. Logs offline (synced later
-    with ``wandb sync``) when there is no network or WANDB_MODE=offline. Needs the ``wandb`` extra."""
+    """Weights & Biases project to also log the metrics to (the ``wandb`` extra); offline, for a
+    later ``wandb sync``, without a network. None: off."""
     snd_every: int = 0
-    """Log ``hetero/snd`` (docs/heterogeneity.md) every N iterations, on up to 2 000 of the iteration's
-    observations; 0: off, as it costs a forward pass per agent (about 10 ms for 2 agents,
-    benchmarks/bench_snd.py) and a shared-parameter model's SND is 0 by definition."""
+    """Log ``hetero/snd`` (docs/heterogeneity.md) every N iterations, on up to 2 000 of the
+    iteration's observations (a forward pass per agent); 0: off."""
     stop_at_success: float | None = None
-    """Stop early, with a checkpoint, once the training success rate of each of the last
-    ``STOP_WINDOW`` (3) iterations where episodes ended is at least this: the task is solved. None: train every
-    iteration. Only for scenarios with a success signal (``hetmarl scenarios``)."""
+    """Stop, with a checkpoint, once the training success rate of each of the last 3 iterations
+    where episodes ended is at least this; only for scenarios with a success signal. None: train
+    every iteration."""
 
 
 @dataclass
@@ -206,9 +189,8 @@ class Config:
         e, m, p, t = self.env, self.model, self.ppo, self.train
         check_choice("train.device", t.device, DEVICES)
         check_choice("train.precision", t.precision, PRECISIONS)
-        for key in ("compile", "collect_ahead"):
-            if not isinstance(getattr(t, key), bool):
-                raise HetmarlError(f"train.{key} must be true or false, got {getattr(t, key)!r}")
+        if not isinstance(t.compile, bool):
+            raise HetmarlError(f"train.compile must be true or false, got {t.compile!r}")
         if not isinstance(e.kwargs, dict):
             raise HetmarlError(f"env.kwargs must be a mapping, got {e.kwargs!r}")
         if "obs_noise" in e.kwargs:
@@ -257,7 +239,6 @@ class Config:
         _non_negative_int("train.seed", t.seed)
         _positive_int("train.threads", t.threads)
         _positive_int("train.update_threads", t.update_threads, allow_none=True)
-        _positive_int("train.collect_workers", t.collect_workers)
         _positive_int("train.checkpoint_every", t.checkpoint_every)
         _positive_int("train.keep_checkpoints", t.keep_checkpoints)
         _non_negative("train.checkpoint_seconds", t.checkpoint_seconds)

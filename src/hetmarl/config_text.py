@@ -16,6 +16,10 @@ import yaml
 from hetmarl.config import Config
 from hetmarl.errors import HetmarlError
 
+REMOVED_KEYS = {"train.collect_workers": 1, "train.collect_ahead": False}
+"""Keys hetmarl no longer has, and the value that meant "off": a run directory written with
+them (config.yaml holds every key) still reads, at that value; any other value is an error."""
+
 
 def config_from_dict(data: dict) -> Config:
     """Rebuild a Config from ``Config.to_dict()`` output, its values checked (registry names are
@@ -66,6 +70,11 @@ def parse_overrides(overrides: list[str] | dict[str, Any]) -> dict[str, Any]:
 
 def set_key(cfg: Config, dotted: str, value: Any) -> None:
     """Set ``section.field`` (or ``env.kwargs.NAME``) on cfg, checking that the key exists."""
+    if dotted in REMOVED_KEYS:
+        off = REMOVED_KEYS[dotted]
+        if type(value) is not type(off) or value != off:
+            raise HetmarlError(f"{dotted}={value!r}: hetmarl no longer has {dotted} (CHANGELOG.md); remove it, or set {off!r}")
+        return
     parts = dotted.split(".")
     if parts[:2] == ["env", "kwargs"] and len(parts) > 2:
         cfg.env.kwargs = {**cfg.env.kwargs, ".".join(parts[2:]): value}

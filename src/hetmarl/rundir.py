@@ -1,6 +1,6 @@
 """The one reader of a run directory.
 
-A run directory (written by ``hetmarl.train``) holds::
+A run directory (written by ``hetmarl.training``) holds::
 
     config.yaml          the fully resolved config
     metrics.csv          one row per iteration

@@ -40,7 +40,7 @@ def run_budget(cfg: Config) -> Budget:
     Gradient steps: ``epochs`` passes of full minibatches only (``update`` drops the remainder),
     i.e. ``floor(frames / min(minibatch, frames))`` per pass.
     """
-    from hetmarl.collection import num_envs_for
+    from hetmarl.training.sizing import num_envs_for
 
     frames = num_envs_for(cfg) * cfg.env.episode_steps
     minibatch = min(cfg.ppo.minibatch_size, frames)

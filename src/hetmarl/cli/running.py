@@ -11,7 +11,7 @@ from hetmarl.errors import HetmarlError
 
 def _train(args) -> int:
     from hetmarl.presets import resolve_config
-    from hetmarl.train import TrainingInterrupted, train
+    from hetmarl.training import TrainingInterrupted, train
 
     if args.resume:
         if args.scenario or args.config or args.set or args.model:

@@ -231,9 +231,7 @@ class TeamEnv:
 
         ``extras`` maps each of the scenario's ``episode_metrics`` to a per-env tensor ``[E]``.
         """
-        scaled = action.clamp(-1.0, 1.0) * self.u_range
-        actions = [scaled[:, i, : self.act_sizes[i]] for i in range(self.n_agents)]
-        obs, rewards, terminated, _, infos = self.env.step(actions)
+        obs, rewards, terminated, _, infos = self.env.step(self.simulator_actions(action))
         reward = torch.stack(rewards, dim=-1)
         success = self._success(infos)
         if self.spec.success == "passed":
@@ -250,12 +248,24 @@ class TeamEnv:
             return infos[0]["passed"].reshape(self.num_envs).bool()
         return None
 
-    def _observe(self, obs_list) -> torch.Tensor:
-        obs = torch.zeros(self.num_envs, self.n_agents, self.obs_dim, device=self.device)
+    def simulator_actions(self, action: torch.Tensor) -> list[torch.Tensor]:
+        """``[E, A, act_dim]`` policy actions as VMAS takes them: per agent, clamped to [-1, 1] and
+        scaled by its ``u_range``, its own action size."""
+        scaled = action.clamp(-1.0, 1.0) * self.u_range.to(action.device)
+        return [scaled[:, i, : self.act_sizes[i]] for i in range(self.n_agents)]
+
+    def team_observation(self, obs_list: list[torch.Tensor]) -> torch.Tensor:
+        """VMAS's per-agent observations ``[E, obs_i]`` as the team's ``[E, A, obs_dim]``, without
+        noise: zero-padded, with the position copy where ``pos_node_feature`` asks for it."""
+        obs = torch.zeros(obs_list[0].shape[0], self.n_agents, self.obs_dim, device=obs_list[0].device)
         for i, o in enumerate(obs_list):
             obs[:, i, : self.obs_sizes[i]] = o
         if self.pos_node_feature:  # a clean copy: the noise below then perturbs it independently
             obs[..., self.sim_obs_dim :] = obs[..., self.pos_slice]
+        return obs
+
+    def _observe(self, obs_list) -> torch.Tensor:
+        obs = self.team_observation(obs_list)
         if self.obs_noise > 0:
             noise = torch.rand(obs.shape, generator=self.noise_gen, device=self.device)
             obs = obs + (2 * noise - 1) * self.obs_noise

@@ -29,7 +29,6 @@ import torch
 from hetmarl.analysis import run_config
 from hetmarl.analysis.budget import at_iteration, count, describe, over, paper_budget, run_budget
 from hetmarl.checkpoint import atomic_write_text
-from hetmarl.collection import num_envs_for
 from hetmarl.envs import spec_for
 from hetmarl.errors import HetmarlError
 from hetmarl.machine import cpu_name
@@ -39,6 +38,7 @@ from hetmarl.paper.peer import peer_lines
 from hetmarl.paper.scales import load_scale
 from hetmarl.paper.settings import FIGURE_NOTES, PAPER_TRAINED, SCENARIO_NOTES
 from hetmarl.rundir import RunDir
+from hetmarl.training.sizing import num_envs_for
 
 
 # ----------------------------------------------------------------------------- entry point

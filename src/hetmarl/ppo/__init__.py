@@ -2,8 +2,8 @@
 
 from hetmarl.errors import NonFiniteError
 from hetmarl.ppo.gae import gae
-from hetmarl.ppo.rollout import Carry, EpisodeStats, EpisodeSummary, Rollout, collect, collect_segment, staggered_start
-from hetmarl.ppo.update import Batch, make_batch, proximal, update
+from hetmarl.ppo.rollout import Carry, EpisodeStats, EpisodeSummary, Rollout, collect, collect_rollout
+from hetmarl.ppo.update import Batch, make_batch, update
 
 __all__ = [
     "Batch",
@@ -13,10 +13,8 @@ __all__ = [
     "NonFiniteError",
     "Rollout",
     "collect",
-    "collect_segment",
+    "collect_rollout",
     "gae",
     "make_batch",
-    "proximal",
-    "staggered_start",
     "update",
 ]

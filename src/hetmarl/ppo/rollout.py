@@ -1,18 +1,9 @@
-"""Collect one batch from a TeamEnv with the current policy.
+"""Collect a rollout from a TeamEnv with the current policy.
 
-By default every iteration starts from a freshly seeded reset and runs ``env_cfg.max_steps``
-steps in all environments, so a batch holds exactly one episode per environment (plus restarts
-after a termination). Starting each iteration from a seed makes a resumed run replay the
-uninterrupted one exactly, without having to save the simulator's state.
-
-With ``ppo.rollout_steps`` (``collect_segment``) an episode spans several shorter rollouts: a
-rollout hands its episodes in progress to the next one (``Carry``), and each cut bootstraps from
-the value of the observation where the next rollout goes on. The trainer still starts from a
-seeded reset, once per *segment* of ``max_steps / rollout_steps`` rollouts; a resume inside a
-segment collects its rollouts so far again from that reset (``hetmarl.collection``), so resume
-stays exact. From that reset, ``staggered_start`` runs the
-policy until the envs' episodes are spread over the segment's phases, so that each rollout, not
-only the segment, holds early and late steps of episodes, as a whole-episode batch does.
+``collect`` runs whole episodes from a reset: ``steps`` steps in every environment, a termination
+restarting its environment in place. ``collect_rollout`` is the same loop for rollouts that go on
+from the episodes in progress at the end of the last one (``Carry``, for ``ppo.rollout_steps``):
+each cut bootstraps from the value of the observation where the next rollout goes on.
 """
 
 from __future__ import annotations
@@ -44,10 +35,6 @@ class Rollout:
     rewards: torch.Tensor
     terminated: torch.Tensor
     episode_end: torch.Tensor
-    bootstrap_obs: torch.Tensor
-    """``[1, E, A, obs_dim]``: where each episode stands after the last step (before any restart),
-    the observation ``next_values[-1]`` is the value of; kept so that a critic newer than the
-    collector's can value the whole rollout again (``ppo.update.proximal``)."""
 
     @property
     def frames(self) -> int:
@@ -81,8 +68,8 @@ class EpisodeStats:
 
     @staticmethod
     def concat(parts: list[EpisodeStats]) -> EpisodeStats:
-        """The episodes of several rollouts of one scenario (a segment's iterations, a collection's
-        shares, an evaluation's rounds) as one set, in the order of ``parts``."""
+        """The episodes of several rollouts of one scenario (a round's iterations, an evaluation's
+        rounds) as one set, in the order of ``parts``."""
         success = None if parts[0].success is None else torch.cat([p.success for p in parts if p.success is not None])
         return EpisodeStats(
             returns=torch.cat([p.returns for p in parts]),
@@ -153,12 +140,12 @@ def collect(
     env: TeamEnv, model: torch.nn.Module, steps: int, generator: torch.Generator | None, deterministic: bool = False
 ) -> tuple[Rollout, EpisodeStats]:
     """Run ``steps`` steps in every env from a reset; returns (Rollout, EpisodeStats)."""
-    rollout, stats, _ = collect_segment(env, model, steps, generator, deterministic)
+    rollout, stats, _ = collect_rollout(env, model, steps, generator, deterministic)
     return rollout, stats
 
 
 @torch.no_grad()
-def collect_segment(
+def collect_rollout(
     env: TeamEnv,
     model: torch.nn.Module,
     steps: int,
@@ -174,8 +161,8 @@ def collect_segment(
     the end are cut (and counted only if they reached the time limit), and the Carry is None.
 
     An episode's time limit may only fall on a rollout's last step: ``time_limit`` is a multiple
-    of ``steps``, a segment starts from a reset or from ``staggered_start``, and a termination
-    restarts its env in place (checked here)."""
+    of ``steps``, the first rollout starts from a reset or from a carry whose episodes stand at
+    multiples of ``steps``, and a termination restarts its env in place (checked here)."""
     time_limit = time_limit or steps
     buf: dict[str, list[torch.Tensor]] = {
         k: [] for k in ("obs", "actions", "log_probs", "means", "log_stds", "values", "rewards", "terminated")
@@ -185,7 +172,7 @@ def collect_segment(
     # Checked once here, not every step: no episode in progress may reach its time limit before
     # the rollout's last step (there the cut bootstraps it; inside, the next value would not).
     if int(c.ep_length.max()) + steps > time_limit:
-        raise RuntimeError(f"a time limit of {time_limit} steps falls inside a rollout of {steps}; segments must start from a reset")
+        raise RuntimeError(f"a time limit of {time_limit} steps falls inside a rollout of {steps}; start episodes on a rollout's step 0")
     finished_returns, finished_success, finished_extras = [], [], []
     for t in range(steps):
         mean, log_std, value = model(obs)
@@ -202,7 +189,6 @@ def collect_segment(
             # the return is bootstrapped from the value of where each episode stands, before any
             # restart below.
             _, _, final_value = model(next_obs)
-            bootstrap_obs = next_obs.clone()  # the restarts below write into next_obs
         if terminated.any() or last:
             # Episodes that ended: a termination, or the time limit. An episode cut by the end of
             # the rollout, or restarted in place (below), is not counted there (incomplete).
@@ -225,7 +211,7 @@ def collect_segment(
     episode_end = stacked["terminated"].clone()
     episode_end[-1] = True  # the time limit ends every episode still running
     next_values = torch.cat([stacked["values"][1:], final_value.unsqueeze(0)])
-    r = Rollout(**stacked, next_values=next_values, episode_end=episode_end, bootstrap_obs=bootstrap_obs.unsqueeze(0))
+    r = Rollout(**stacked, next_values=next_values, episode_end=episode_end)
     stats = EpisodeStats(
         returns=torch.cat(finished_returns),
         success=torch.cat(finished_success) if env.has_success else None,
@@ -233,32 +219,3 @@ def collect_segment(
     )
     c.obs = obs
     return r, stats, (c if continues else None)
-
-
-@torch.no_grad()
-def staggered_start(env: TeamEnv, model: torch.nn.Module, steps: int, rollouts: int, generator: torch.Generator | None) -> Carry:
-    """The start of a segment whose episodes last ``rollouts`` rollouts of ``steps`` steps, the
-    episodes spread over them: env e's episode is ``(e % rollouts) * steps`` steps old, so that
-    every rollout holds every phase of an episode (from the same reset, all envs would be at the
-    same step of their episodes in each rollout, and each update would see one phase only).
-
-    The ages are reached by running the policy from a reset, each env starting its episode (a
-    restart in place) its age before the end; these warm-up steps are simulated, not trained on.
-    A termination during them restarts the env without moving its time limit, and the restarted
-    episode is counted only if it terminates (``Carry.ep_whole``)."""
-    age = (torch.arange(env.num_envs, device=env.device) % rollouts) * steps
-    warmup = int(age.max())
-    starts_at = warmup - age  # the warm-up step where each env begins its episode
-    c = Carry.start(env, env.reset())
-    for t in range(warmup + 1):
-        starting = (starts_at == t).nonzero().flatten().tolist() if t > 0 else []
-        if starting:  # (at t = 0 the reset above began them)
-            c.restart(env, starting, whole=True)
-        if t == warmup:
-            break
-        mean, log_std, _ = model(c.obs)
-        c.obs, reward, terminated, success, extras = env.step(D.sample(mean, log_std, generator))
-        c.add_step(reward, success, extras)
-        if terminated.any():
-            c.restart(env, terminated.nonzero().flatten().tolist(), whole=False)
-    return c

@@ -15,18 +15,14 @@ loss shrink every other agent's step. A shared model keeps one clip and one coef
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
-import os
-import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 
 from hetmarl.config import PPOConfig
-from hetmarl.errors import HetmarlError, NonFiniteError
-from hetmarl.machine import bf16_native
+from hetmarl.errors import NonFiniteError
 from hetmarl.models.layers import AgentLinear
 from hetmarl.ppo import distributions as D
 from hetmarl.ppo.gae import gae
@@ -44,16 +40,12 @@ class Batch:
     log_stds: torch.Tensor
     advantages: torch.Tensor
     returns: torch.Tensor
-    weights: torch.Tensor | None = None
-    """``[N, A]`` importance weights of a batch collected by an older policy (``proximal``); the
-    policy fields then hold the proximal policy's outputs. None: the batch is on-policy."""
 
     def __len__(self) -> int:
         return self.obs.shape[0]
 
     def take(self, idx: torch.Tensor) -> Batch:
-        parts = {k: getattr(self, k) for k in self.__dataclass_fields__}
-        return Batch(**{k: None if x is None else x[idx] for k, x in parts.items()})  # type: ignore[arg-type]
+        return Batch(**{f.name: getattr(self, f.name)[idx] for f in dataclasses.fields(self)})
 
 
 def make_batch(rollout: Rollout, cfg: PPOConfig) -> Batch:
@@ -74,38 +66,6 @@ def make_batch(rollout: Rollout, cfg: PPOConfig) -> Batch:
     )
 
 
-@torch.no_grad()
-def proximal(rollout: Rollout, model: torch.nn.Module, cfg: PPOConfig, chunk: int = 8192) -> Batch:
-    """The batch of a rollout collected by an older policy (``train.collect_ahead``), made ready
-    for ``model``'s update.
-
-    PPO's clip and KL bound how far an update moves from the policy it starts from. Measured
-    against the policy that collected, one update older, they would spend part of that bound on
-    the previous update's step (give_way, seed 0: the clipped fraction stayed at 8-13 % instead of
-    3-5 %, and the run sat at a return of 5.2 where the on-policy run solved the task). So, as in
-    the decoupled objective of Hilton et al. (2021), the clip and the KL are taken against the
-    current policy (the proximal one: its means, log-stds and log-probabilities replace the
-    collector's), and each sample's surrogate is weighted by pi_proximal / pi_collector, which
-    keeps the gradient an estimate for the collected data.
-
-    The advantages and value targets come from the current critic too (GAE over its values of
-    the rollout's observations and of ``bootstrap_obs``), as an on-policy update's would: the
-    collector's values are one update old, and advantages from them lag the policy being trained
-    (docs/performance.md has the measured effect)."""
-    T, E = rollout.rewards.shape[:2]
-    obs = torch.cat([rollout.obs, rollout.bootstrap_obs]).flatten(0, 1)  # [(T + 1) E, A, obs_dim]
-    model.eval()
-    outputs = [model(obs[i : i + chunk]) for i in range(0, len(obs), chunk)]
-    model.train()
-    means, log_stds, values = (torch.cat([o[k] for o in outputs]).unflatten(0, (T + 1, E)) for k in range(3))
-    revalued = dataclasses.replace(rollout, values=values[:-1], next_values=values[1:])
-    batch = make_batch(revalued, cfg)
-    means, log_stds = means[:-1].flatten(0, 1), log_stds[:-1].flatten(0, 1)
-    log_probs = D.log_prob(batch.actions, means, log_stds)
-    weights = torch.exp(log_probs - batch.log_probs)
-    return Batch(batch.obs, batch.actions, log_probs, means, log_stds, batch.advantages, batch.returns, weights)
-
-
 def ppo_loss(
     model: torch.nn.Module, mb: Batch, cfg: PPOConfig, kl_coeff: float | torch.Tensor, autocast: torch.dtype | None = None
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
@@ -121,13 +81,11 @@ def ppo_loss(
     log_prob = D.log_prob(mb.actions, mean, log_std)
     ratio = torch.exp(log_prob - mb.log_probs)
     surrogate = torch.min(ratio * mb.advantages, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * mb.advantages)
-    if mb.weights is not None:  # a batch of an older policy: see ``proximal``
-        surrogate = surrogate * mb.weights
     policy_loss = -surrogate.mean()
     kl_each = D.kl_divergence(mb.means, mb.log_stds, mean, log_std)  # [mb, A]
     kl = kl_each.mean()
     kl_agents = kl_each.flatten(0, -2).mean(0)
-    # A team coefficient multiplies the mean KL exactly as it always did (same numbers).
+    # A team coefficient multiplies the mean KL over agents and samples; per-agent ones each agent's mean.
     kl_term = (kl_coeff * kl_agents).mean() if isinstance(kl_coeff, torch.Tensor) else kl_coeff * kl
     value_loss = (value - mb.returns).pow(2).mean()
     entropy = D.entropy(log_std).mean()
@@ -145,40 +103,6 @@ def ppo_loss(
 
 
 LossFn = Callable[[torch.nn.Module, Batch, PPOConfig, "float | torch.Tensor"], tuple[torch.Tensor, dict[str, torch.Tensor]]]
-
-
-def make_loss_fn(precision: str, compile: bool, device: torch.device) -> LossFn:
-    """The minibatch loss as ``train.precision`` and ``train.compile`` ask for it (README,
-    Performance, has the measured effect of each)."""
-    bf16 = precision == "bf16" or (precision == "auto" and bf16_native(device))
-    loss: LossFn = functools.partial(ppo_loss, autocast=torch.bfloat16) if bf16 else ppo_loss
-    if not compile:
-        return loss
-    if device.type == "cpu":
-        check_cpp_compiler()
-    compiled = torch.compile(loss, dynamic=False)  # every minibatch of a run has the same size
-
-    def compiled_loss(model, mb, cfg, kl_coeff):
-        # A Python float would be a constant of the compiled graph, recompiled whenever the adaptive
-        # KL coefficient changes; as a tensor it is an input.
-        coeff = kl_coeff if isinstance(kl_coeff, torch.Tensor) else torch.tensor(kl_coeff, dtype=torch.float32, device=mb.obs.device)
-        return compiled(model, mb, cfg, coeff)
-
-    return compiled_loss
-
-
-def check_cpp_compiler() -> None:
-    """torch.compile's CPU backend builds C++ kernels. Without a compiler it fails in the first
-    minibatch, after the run has started; say so when the trainer is built instead."""
-    from torch._inductor import config as inductor
-
-    names = [c for c in inductor.cpp.cxx if c]  # the ones inductor tries (CXX, else g++ / clang++)
-    if os.environ.get("TORCH_INDUCTOR_INSTALL_GXX") or any(shutil.which(c) for c in names):
-        return
-    tried = " or ".join(repr(c) for c in names)
-    raise HetmarlError(
-        f"train.compile=true on CPU needs a C++ compiler and {tried} is not on PATH: install one, set CXX, or use train.compile=false"
-    )
 
 
 def split_parameters(model: torch.nn.Module) -> tuple[list[torch.nn.Parameter], list[torch.nn.Parameter]]:
@@ -244,7 +168,7 @@ def update(
     ``kl_coeff``: ``[1]`` for the team or ``[A]`` per agent (a number counts as ``[1]``); the
     returned coefficients have the same shape. ``on_step(obs)`` is called with each minibatch's
     observations after its gradient step (dico's running SND estimate follows the networks).
-    ``loss_fn``: ``ppo_loss``, or the bf16 / compiled form of it from ``make_loss_fn``.
+    ``loss_fn``: ``ppo_loss``, or the bf16 / compiled form of it (``training.loss_fn``).
     """
     coeff = flat_kl_coefficients(kl_coeff)
     per_agent_kl = coeff.numel() > 1

@@ -47,7 +47,7 @@ def run_one(run: RunSpec, out: str) -> RunOutcome:
     try:
         from hetmarl.checkpoint import CheckpointDir, atomic_write_text
         from hetmarl.logger import read_metrics
-        from hetmarl.train import TrainingInterrupted, train
+        from hetmarl.training import TrainingInterrupted, train
 
         done = finished_outcome(run, run_dir)
         if done is not None:  # finished by another sweep process meanwhile
