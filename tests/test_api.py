@@ -30,7 +30,10 @@ def test_the_readme_example_runs_as_written(tmp_path, monkeypatch, capsys):
 
 def test_every_exported_name_is_there_with_a_docstring():
     assert hetmarl.__all__ == sorted(hetmarl._HOMES)
+    package = Path(hetmarl.__file__).parent
     for name in hetmarl.__all__:
+        # A submodule of the same name would replace the name on the package once imported.
+        assert not (package / f"{name}.py").exists() and not (package / name).is_dir(), name
         assert getattr(hetmarl, name).__doc__, name
 
 
@@ -55,5 +58,5 @@ def test_a_policy_acts_on_vmas_observations_as_on_team_observations(tmp_path):
         torch.testing.assert_close(got, want, rtol=0, atol=0)
     sampled = policy.act(team_obs, deterministic=False, generator=torch.Generator().manual_seed(0))
     assert not torch.equal(sampled, team_actions)
-    summary = hetmarl.evaluate(policy, episodes=3)
-    assert summary.episodes == 3 and summary.reward_mean == hetmarl.evaluate(result.run_dir, episodes=3).reward_mean
+    summary = hetmarl.evaluate_policy(policy, episodes=3)
+    assert summary.episodes == 3 and summary.reward_mean == hetmarl.evaluate_policy(result.run_dir, episodes=3).reward_mean

@@ -6,7 +6,7 @@ The Python API, in the order a user meets it::
     result = hetmarl.train(cfg, out="runs/het_mass")          # RunResult
     policy = hetmarl.load_policy(result.run_dir)              # Policy
     actions = policy.act(obs)                                 # TeamEnv or VMAS observations
-    summary = hetmarl.evaluate(policy, episodes=100)          # EpisodeSummary
+    summary = hetmarl.evaluate_policy(policy, episodes=100)   # EpisodeSummary
 
 The names are imported when first used, so that ``import hetmarl.deploy.robot_process`` (which
 runs without torch) does not import the trainer.
@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 __version__ = "0.1.0"
 
 if TYPE_CHECKING:
-    from hetmarl.api import Policy, evaluate, load_policy, make_config
+    from hetmarl.api import Policy, evaluate_policy, load_policy, make_config
     from hetmarl.config import Config
     from hetmarl.envs import TeamEnv
     from hetmarl.ppo import EpisodeSummary
@@ -32,13 +32,13 @@ _HOMES = {
     "Policy": "hetmarl.api",
     "RunResult": "hetmarl.training",
     "TeamEnv": "hetmarl.envs",
-    "evaluate": "hetmarl.api",
+    "evaluate_policy": "hetmarl.api",
     "load_policy": "hetmarl.api",
     "make_config": "hetmarl.api",
     "train": "hetmarl.training",
 }
 
-__all__ = ["Config", "EpisodeSummary", "Policy", "RunResult", "TeamEnv", "evaluate", "load_policy", "make_config", "train"]
+__all__ = ["Config", "EpisodeSummary", "Policy", "RunResult", "TeamEnv", "evaluate_policy", "load_policy", "make_config", "train"]
 
 
 def __getattr__(name: str) -> Any:

@@ -75,7 +75,7 @@ def load_policy(run_dir: str | Path, checkpoint: str = "last") -> Policy:
     return Policy(config, state, path)
 
 
-def evaluate(
+def evaluate_policy(
     policy: Policy | str | Path,
     episodes: int = 100,
     obs_noise: float = 0.0,

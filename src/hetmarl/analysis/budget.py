@@ -34,7 +34,7 @@ class Budget:
 
 
 def run_budget(cfg: Config) -> Budget:
-    """A run's own budget, computed the way ``train.py`` and ``ppo/update.py`` spend it.
+    """A run's own budget, computed the way ``training/trainer.py`` and ``ppo/update.py`` spend it.
 
     Frames: whole episodes, ``ceil(batch_size / max_steps)`` environments x ``max_steps``.
     Gradient steps: ``epochs`` passes of full minibatches only (``update`` drops the remainder),

@@ -60,6 +60,9 @@ def build_collector(cfg: Config, env: TeamEnv) -> Collector:
 
 
 class Trainer:
+    """The environment, the model, the optimiser and the collector of one run, and its iterations
+    (``run_iteration``); ``state_dict`` is what a checkpoint holds of them."""
+
     def __init__(self, cfg: Config, callbacks: list[Callback] | None = None):
         self.cfg = cfg
         self.device = resolve_device(cfg.train.device)
