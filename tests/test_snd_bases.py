@@ -14,7 +14,7 @@ from hetmarl.envs import TeamEnv
 from hetmarl.errors import HetmarlError
 from hetmarl.models import build_model
 from hetmarl.models.diversity import w2_diag_gaussian, w2_executed
-from hetmarl.train import train
+from hetmarl.training import train
 
 SHORT = ["env.max_steps=50", "ppo.batch_size=200", "ppo.minibatch_size=200", "train.iterations=1", "ppo.epochs=1"]
 

@@ -34,13 +34,13 @@ class Budget:
 
 
 def run_budget(cfg: Config) -> Budget:
-    """A run's own budget, computed the way ``train.py`` and ``ppo/update.py`` spend it.
+    """A run's own budget, computed the way ``training/trainer.py`` and ``ppo/update.py`` spend it.
 
     Frames: whole episodes, ``ceil(batch_size / max_steps)`` environments x ``max_steps``.
     Gradient steps: ``epochs`` passes of full minibatches only (``update`` drops the remainder),
     i.e. ``floor(frames / min(minibatch, frames))`` per pass.
     """
-    from hetmarl.collection import num_envs_for
+    from hetmarl.training.sizing import num_envs_for
 
     frames = num_envs_for(cfg) * cfg.env.episode_steps
     minibatch = min(cfg.ppo.minibatch_size, frames)

@@ -78,7 +78,7 @@ def preset_lines(out_root: Path, scenarios: list[str]) -> list[str]:
                 continue
             parts = []
             for r in records:
-                if r.solved_at is None:
+                if r.solved_at is None or r.solved_frames is None or r.solved_seconds is None:
                     parts.append(f"{r.variant} not within {r.iterations} iterations ({r.frames / 1e6:.2f} M frames, {r.seconds:.0f} s)")
                 else:
                     parts.append(f"{r.variant} at iteration {r.solved_at} ({r.solved_frames / 1e6:.2f} M frames, {r.solved_seconds:.0f} s)")
