@@ -23,6 +23,7 @@ from hetmarl.deploy.calib_log import read_csv, read_log, write_csv
 from hetmarl.deploy.calib_sim import Candidates, Replay
 from hetmarl.deploy.calibrate import calibrate, calibration_drive, fit, simulate_logs
 from hetmarl.envs import TeamEnv
+from hetmarl.envs.physical_attributes import physical_attributes
 from hetmarl.presets import resolve_config
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "docs" / "examples" / "robot_log.csv"
@@ -126,7 +127,7 @@ def scenario_rollout(scenario, kwargs, drive, in_map):
     env = TeamEnv(EnvConfig(scenario, kwargs={**resolve_config(scenario).env.kwargs, **kwargs}, obs_noise=0.0), num_envs=1)
     obs = env.reset()
     if not in_map:
-        robot = env.physical_attributes()[0]
+        robot = physical_attributes(env)[0]
         one = torch.ones(1, 1)
         env.free_robot(one * robot["mass"], one * robot["linear_friction"], one, torch.zeros(1, 2), far=50.0)
     start = env.true_positions()[0, 0].clone()
@@ -229,7 +230,7 @@ def test_printed_set_lines_and_yaml_train_the_fitted_robot(example_fit, tmp_path
     for cfg in (from_set, from_yaml):
         env = TeamEnv(cfg.env, num_envs=1)  # what hetmarl train builds; it checks every kwarg
         env.reset()
-        robot = env.physical_attributes()[0]
+        robot = physical_attributes(env)[0]
         assert robot["linear_friction"] == pytest.approx(kwargs["linear_friction"], rel=1e-5)
         assert robot["f_range"] == pytest.approx(kwargs["a_range"] + kwargs["linear_friction"], rel=1e-5)
         assert env.scenario_param("dt_delay") == 2

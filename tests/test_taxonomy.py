@@ -9,6 +9,7 @@ from conftest import tiny_config
 from hetmarl.analysis.taxonomy import ACTION_RANGE, SND_FRACTION, classify, taxonomy
 from hetmarl.cli import main
 from hetmarl.envs import TeamEnv
+from hetmarl.envs.physical_attributes import physical_attributes
 from hetmarl.presets import resolve_config
 from hetmarl.training import train
 
@@ -63,7 +64,7 @@ def test_physical_attributes_are_plain_values_of_the_current_reset():
     for seed in (0, 1):
         env.seed(seed)
         env.reset()
-        attrs = env.physical_attributes()
+        attrs = physical_attributes(env)
         json.dumps(attrs)  # plain values only
         masses.append([a["mass"] for a in attrs])
     assert masses[0] != masses[1]  # het_mass draws both masses on every reset

@@ -1,6 +1,6 @@
 """Where a team sits in the paper's taxonomy (§2), with the evidence for each axis.
 
-- **P, physical**: the simulator's agents, as ``TeamEnv.physical_attributes`` reports them (mass,
+- **P, physical**: the simulator's agents, as ``envs.physical_attributes`` reports them (mass,
   shape and size, action range and multiplier, force and speed limits, drag and friction,
   dynamics, sensors, observation and action sizes, ...). Any attribute that differs between
   agents makes the team physically heterogeneous. They are read after several seeded resets,
@@ -44,6 +44,7 @@ from hetmarl.analysis.references import RandomTeam
 from hetmarl.analysis.snd import measure_snd
 from hetmarl.config import Config, EnvConfig
 from hetmarl.envs import TeamEnv, check_scenario
+from hetmarl.envs.physical_attributes import physical_attributes
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import EVAL_SEED, policy_for, seeded_rounds
 from hetmarl.models import MODELS
@@ -153,7 +154,7 @@ def _physical(env: TeamEnv, seed: int) -> dict:
     for r in range(PHYSICAL_RESETS):
         env.seed(seed + r)  # VMAS keeps one RNG for the process: seed right before the reset
         env.reset()
-        draws.append(env.physical_attributes())
+        draws.append(physical_attributes(env))
     first = draws[0]
     keys = [k for k in first[0] if k != "name"]
     differs = [k for k in keys if any(_differ([a.get(k) for a in agents]) for agents in draws)]

@@ -35,6 +35,7 @@ import torch
 
 from hetmarl.config import EnvConfig
 from hetmarl.envs import SCENARIOS, TeamEnv, check_scenario
+from hetmarl.envs.physical_attributes import physical_attributes
 from hetmarl.envs.team_env import scenario_kwarg_names
 from hetmarl.errors import HetmarlError
 from hetmarl.presets import resolve_config
@@ -101,7 +102,7 @@ class Replay:
                 f"{scenario} with use_velocity_controller=false takes forces, not velocities; calibrate "
                 "fits velocity-commanded robots (leave use_velocity_controller at true)"
             )
-        robot = probe.physical_attributes()[0]
+        robot = physical_attributes(probe)[0]
         self.u_range = float(robot["u_range"])  # type: ignore[arg-type]
         self.mass = float(robot["mass"])  # type: ignore[arg-type]
         self.force_limit = float(robot["f_range"])  # type: ignore[arg-type]
