@@ -239,8 +239,8 @@ def test_killed_sweep_resumes_where_it_stopped(tmp_path):
 def test_a_ctrl_c_while_a_workers_run_is_set_up_stops_that_run(tmp_path, monkeypatch):
     """A pool worker as run_local starts one: a Ctrl-C that comes while the run builds its env
     and model stops the run then, not after it has trained to the end."""
-    from hetmarl import train as train_module
     from hetmarl.sweeps import backends
+    from hetmarl.training import trainer as train_module
 
     real_init = train_module.Trainer.__init__
 
