@@ -61,7 +61,11 @@ class Launch:
         self.scratch.mkdir()
         argv = [sys.executable, "-m", "hetmarl", "deploy-local", str(run), "--team", self.team, *extra]
         env = {**os.environ, "TMPDIR": str(self.scratch)}
-        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        # Started as a shell starts a command: SIGINT and SIGTERM at their defaults and unblocked,
+        # whatever this test process's earlier tests left in its own signal state.
+        self.proc = subprocess.Popen(
+            argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=_as_from_a_shell
+        )
         self.out: list[str] = []
         self.err: list[str] = []
         streams = ((self.proc.stdout, self.out), (self.proc.stderr, self.err))
@@ -175,6 +179,12 @@ def maps_mention(pid: int, word: str) -> bool:
         return word in Path(f"/proc/{pid}/maps").read_text()
     except OSError:
         return False
+
+
+def _as_from_a_shell() -> None:
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
 
 
 MOMENTS = {
