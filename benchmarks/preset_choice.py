@@ -35,12 +35,10 @@ from pathlib import Path
 
 from hetmarl.envs.registry import spec_for
 from hetmarl.machine import describe
-from vs_peer import Curve, nanmean, read_hetmarl
+from hetmarl.paper.preset_comparison import WINDOW, first_held
+from vs_peer import Curve, evaluate_run, nanmean, plot_curves, read_hetmarl
 
 ROOT = Path(__file__).resolve().parent.parent
-EVAL_EPISODES = 200
-WINDOW = 3
-"""Iterations in a row whose batch success must reach ``--success`` (as ``train.stop_at_success``)."""
 
 VARIANTS: dict[str, tuple[str, list[str]]] = {
     "fast": ("fast", []),
@@ -77,24 +75,8 @@ def train_variant(args, name: str, out: Path) -> Curve:
                 proc.wait()
     if proc.returncode not in (0, 130):
         raise SystemExit(f"{name}: training failed with exit status {proc.returncode}; see {out / name}.log")
-    evaluation = subprocess.run(
-        [sys.executable, "-m", "hetmarl", "eval", str(run_dir), "--episodes", str(EVAL_EPISODES), "--json"],
-        env=env,
-        check=True,
-        capture_output=True,
-        text=True,
-    )
-    (out / f"{name}.eval.json").write_text(evaluation.stdout.strip().splitlines()[-1])
+    evaluate_run(run_dir, out / f"{name}.eval.json", env)
     return read_hetmarl(run_dir)
-
-
-def solved_at(curve: Curve, threshold: float) -> int | None:
-    """Index of the first iteration ending ``WINDOW`` iterations in a row of batch success >= threshold."""
-    for i in range(WINDOW - 1, len(curve.success)):
-        recent = curve.success[i - WINDOW + 1 : i + 1]
-        if all(not math.isnan(s) and s >= threshold for s in recent):
-            return i
-    return None
 
 
 def mean_before(curve: Curve, axis: list[float], budget: float, width: int = WINDOW) -> float:
@@ -121,7 +103,7 @@ def summarise(args, curves: dict[str, Curve], out: Path) -> str:
         preset, keys = VARIANTS[name]
         row = f"| {name} | {' '.join([preset, *keys])} | {len(c.reward)} | {c.frames[-1]:,} | {c.elapsed[-1]:.0f} |"
         if has_success:
-            at = solved_at(c, args.success) if args.success is not None else None
+            at = first_held(c.success, args.success) if args.success is not None else None
             row += " not reached |" if at is None else f" {at + 1}, {c.frames[at]:,}, {c.elapsed[at]:.0f} |"
         path = out / f"{name}.eval.json"
         if path.exists():
@@ -166,25 +148,14 @@ def time_budgets(curves: dict[str, Curve]) -> list[float]:
 
 
 def plot(args, curves: dict[str, Curve], out: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for name, c in curves.items():
-        axes[0].plot([f / 1e6 for f in c.frames], c.reward, label=name)
-        axes[1].plot([t / 60 for t in c.elapsed], c.reward, label=name)
-    axes[0].set_xlabel("frames (M)")
-    axes[1].set_xlabel("training time (min, one thread each)")
-    for ax in axes:
-        ax.set_ylabel("batch return per agent")
-        ax.legend()
-        ax.grid(alpha=0.3)
-    fig.suptitle(f"{args.scenario}: {args.model}, presets side by side")
-    fig.tight_layout()
-    fig.savefig(out / "curves.png", dpi=100)
-    plt.close(fig)
+    lines = [(name, None, c) for name, c in curves.items()]
+    plot_curves(
+        lines,
+        "training time (min, one thread each)",
+        "batch return per agent",
+        f"{args.scenario}: {args.model}, presets side by side",
+        out / "curves.png",
+    )
 
 
 def main() -> int:

@@ -171,6 +171,12 @@ def run_pair(args, seed: int, out: Path) -> tuple[Curve, Curve]:
                     p.wait()
     if any(codes):
         raise SystemExit(f"seed {seed}: a training failed (exit codes hetmarl {codes[0]}, peer {codes[1]}); see {out}/*-s{seed}.log")
+    evaluate_run(run_dir, out / f"hetmarl-s{seed}.eval.json", env)
+    return read_hetmarl(run_dir), read_peer(peer_csv)
+
+
+def evaluate_run(run_dir: Path, path: Path, env: dict[str, str]) -> None:
+    """``hetmarl eval RUN --json`` (mean actions, no noise, EVAL_EPISODES episodes) written to ``path``."""
     evaluation = subprocess.run(
         [sys.executable, "-m", "hetmarl", "eval", str(run_dir), "--episodes", str(EVAL_EPISODES), "--json"],
         env=env,
@@ -178,8 +184,7 @@ def run_pair(args, seed: int, out: Path) -> tuple[Curve, Curve]:
         capture_output=True,
         text=True,
     )
-    (out / f"hetmarl-s{seed}.eval.json").write_text(evaluation.stdout.strip().splitlines()[-1])
-    return read_hetmarl(run_dir), read_peer(peer_csv)
+    path.write_text(evaluation.stdout.strip().splitlines()[-1])
 
 
 def final_evaluations(out: Path, seeds: list[int]) -> list[str]:
@@ -240,6 +245,7 @@ def summarise(args, pairs: dict[int, tuple[Curve, Curve]], out: Path) -> str:
         "| iterations | frames at the end | hetmarl return | peer return |" + (" hetmarl success | peer success |" if has_success else ""),
         "|---|---|---|---|" + ("---|---|" if has_success else ""),
     ]
+
     def binned(side: int, field: str, window: range) -> float:
         return nanmean([getattr(pairs[s][side], field)[i] for s in seeds for i in window])
 
@@ -282,25 +288,39 @@ def summarise(args, pairs: dict[int, tuple[Curve, Curve]], out: Path) -> str:
 
 
 def plot(args, pairs: dict[int, tuple[Curve, Curve]], out: Path) -> None:
+    first = min(pairs)
+    lines = []
+    for s, (h, p) in sorted(pairs.items()):
+        lines += [("hetmarl" if s == first else None, "C0", h), ("BenchMARL" if s == first else None, "C1", p)]
+    plot_curves(
+        lines,
+        "wall time (min, one thread each)",
+        "mean return per agent",
+        f"{args.scenario}: hetmarl {args.model} vs BenchMARL IPPO+GNN",
+        out / "curves.png",
+    )
+
+
+def plot_curves(lines: list[tuple[str | None, str | None, Curve]], time_label: str, y_label: str, title: str, path: Path) -> None:
+    """Return against frames (left) and against wall time (right), one line per (label, colour, curve)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for s, (h, p) in sorted(pairs.items()):
-        for ax, x_of in zip(axes, (lambda c: [f / 1e6 for f in c.frames], lambda c: [t / 60 for t in c.elapsed])):
-            ax.plot(x_of(h), h.reward, color="C0", alpha=0.8, label="hetmarl" if s == min(pairs) else None)
-            ax.plot(x_of(p), p.reward, color="C1", alpha=0.8, label="BenchMARL" if s == min(pairs) else None)
+    for label, color, c in lines:
+        axes[0].plot([f / 1e6 for f in c.frames], c.reward, color=color, alpha=0.8, label=label)
+        axes[1].plot([t / 60 for t in c.elapsed], c.reward, color=color, alpha=0.8, label=label)
     axes[0].set_xlabel("frames (M)")
-    axes[1].set_xlabel("wall time (min, one thread each)")
+    axes[1].set_xlabel(time_label)
     for ax in axes:
-        ax.set_ylabel("mean return per agent")
+        ax.set_ylabel(y_label)
         ax.legend()
         ax.grid(alpha=0.3)
-    fig.suptitle(f"{args.scenario}: hetmarl {args.model} vs BenchMARL IPPO+GNN")
+    fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(out / "curves.png", dpi=100)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 

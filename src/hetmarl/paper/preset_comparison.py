@@ -14,8 +14,10 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from hetmarl.training import STOP_WINDOW
+
 THRESHOLD = 0.9
-WINDOW = 3
+WINDOW = STOP_WINDOW
 """Iterations in a row whose batch success must reach ``THRESHOLD`` (``train.stop_at_success``'s rule)."""
 
 
@@ -50,12 +52,17 @@ def read_comparison(folder: Path) -> list[VariantRecord]:
         return []
 
 
+def first_held(success: list[float], threshold: float = THRESHOLD) -> int | None:
+    """Index of the iteration ending the first ``WINDOW`` in a row of success >= ``threshold``
+    (NaN, no episode ended, breaks a run; None: never)."""
+    for i in range(WINDOW - 1, len(success)):
+        if all(not math.isnan(s) and s >= threshold for s in success[i - WINDOW + 1 : i + 1]):
+            return i
+    return None
+
+
 def _record(name: str, rows: list[dict]) -> VariantRecord:
-    success = [_number(r["success"]) for r in rows]
-    at = next(
-        (i for i in range(WINDOW - 1, len(rows)) if all(not math.isnan(s) and s >= THRESHOLD for s in success[i - WINDOW + 1 : i + 1])),
-        None,
-    )
+    at = first_held([_number(r["success"]) for r in rows])
     last = rows[-1]
     return VariantRecord(
         variant=name,

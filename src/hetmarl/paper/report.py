@@ -93,29 +93,20 @@ def write_report(ctx: Context, wall: float) -> Path:
         lines += [f"The `{ctx.scale.name}` scale ({ctx.scale.description}) checks the pipeline: its numbers are not judged.", ""]
     if ctx.notes:
         lines += ["## Notes", "", *(f"- {n}" for n in ctx.notes), ""]
-    peers = peer_lines(ctx.out.parent.parent, list(ctx.trained))
-    if peers:
-        lines += [
-            "## The peer on the same tasks",
-            "",
-            "BenchMARL's IPPO with its GNN model, trained side by side with hetmarl on the same scenario, kwargs, "
-            "frames per iteration and PPO settings (`benchmarks/vs_peer.py`):",
-            "",
-            *peers,
-            "",
-        ]
-    presets = preset_lines(ctx.out.parent.parent, list(ctx.trained))
-    if presets:
-        lines += [
-            "## Other presets on the same tasks",
-            "",
-            "The same scenario and model trained with other presets side by side, two at a time, one thread each "
-            "(`benchmarks/preset_choice.py`): when each batch's success first held the threshold, in iterations, "
-            "frames and training seconds.",
-            "",
-            *presets,
-            "",
-        ]
+    out_root, scenarios = ctx.out.parent.parent, list(ctx.trained)
+    lines += side_section(
+        "The peer on the same tasks",
+        "BenchMARL's IPPO with its GNN model, trained side by side with hetmarl on the same scenario, kwargs, "
+        "frames per iteration and PPO settings (`benchmarks/vs_peer.py`):",
+        peer_lines(out_root, scenarios),
+    )
+    lines += side_section(
+        "Other presets on the same tasks",
+        "The same scenario and model trained with other presets side by side, two at a time, one thread each "
+        "(`benchmarks/preset_choice.py`): when each batch's success first held the threshold, in iterations, "
+        "frames and training seconds.",
+        preset_lines(out_root, scenarios),
+    )
     lines += ["## Figures", ""]
     for caption, path in ctx.figures:
         lines += [f"**{caption}**", "", f"![{caption}]({path})", ""]
@@ -133,6 +124,11 @@ def write_report(ctx: Context, wall: float) -> Path:
     report = ctx.out / "report.md"
     atomic_write_text(report, "\n".join(lines))
     return report
+
+
+def side_section(title: str, intro: str, found: list[str]) -> list[str]:
+    """A report section of results measured beside the report's runs; nothing when none was found."""
+    return ["## " + title, "", intro, "", *found, ""] if found else []
 
 
 def settings_lines(ctx: Context) -> list[str]:
