@@ -40,6 +40,7 @@ FLOORS = {
     "hetmarl.api": 8,
     "hetmarl.analysis": 8,
     "hetmarl.deploy": 8,
+    "hetmarl.calibration": 8,
     "hetmarl.plots": 8,
     "hetmarl.sweeps": 9,
     "hetmarl.paper": 9,
@@ -104,6 +105,26 @@ def test_the_collectors_build_on_the_interface_and_only_the_trainer_picks_one():
     assert GRAPH["hetmarl.training.collector"].isdisjoint({"hetmarl.training.segments", "hetmarl.training.trainer"})
     assert "hetmarl.training.collector" in GRAPH["hetmarl.training.segments"]
     assert "hetmarl.training.segments" not in GRAPH["hetmarl.training.run"]
+
+
+# Floor-mates that stay apart: the robots' code and the fit of the simulator to a robot's log use
+# nothing of the study's analyses, nor each other; what they share lives on a lower floor.
+APART = {
+    "hetmarl.deploy": ("hetmarl.analysis", "hetmarl.calibration"),
+    "hetmarl.calibration": ("hetmarl.analysis", "hetmarl.deploy"),
+}
+
+
+def within(module: str, package: str) -> bool:
+    return module == package or module.startswith(package + ".")
+
+
+@pytest.mark.parametrize("package", sorted(APART))
+def test_deploy_and_calibration_import_neither_analysis_nor_each_other(package):
+    members = [m for m in MODULES if within(m, package)]
+    assert len(members) > 1, f"{package} has no modules: the check below would pass on nothing"
+    crossing = sorted(f"{m} -> {t}" for m in members for t in GRAPH[m] if any(within(t, p) for p in APART[package]))
+    assert not crossing, f"{package} imports what it must not: {crossing}"
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))

@@ -17,12 +17,13 @@ import torch
 from rosbags import rosbag1, rosbag2
 from rosbags.typesys import Stores, get_typestore
 
+from hetmarl.calibration.fit import calibrate, calibration_drive, fit, simulate_logs
+from hetmarl.calibration.log import read_csv, read_log, write_csv
+from hetmarl.calibration.replay import Candidates, Replay
 from hetmarl.cli import main
 from hetmarl.config import EnvConfig
-from hetmarl.deploy.calib_log import read_csv, read_log, write_csv
-from hetmarl.deploy.calib_sim import Candidates, Replay
-from hetmarl.deploy.calibrate import calibrate, calibration_drive, fit, simulate_logs
 from hetmarl.envs import TeamEnv
+from hetmarl.envs.free_robot import free_robot
 from hetmarl.envs.physical_attributes import physical_attributes
 from hetmarl.presets import resolve_config
 
@@ -129,7 +130,7 @@ def scenario_rollout(scenario, kwargs, drive, in_map):
     if not in_map:
         robot = physical_attributes(env)[0]
         one = torch.ones(1, 1)
-        env.free_robot(one * robot["mass"], one * robot["linear_friction"], one, torch.zeros(1, 2), far=50.0)
+        free_robot(env, one * robot["mass"], one * robot["linear_friction"], one, torch.zeros(1, 2), far=50.0)
     start = env.true_positions()[0, 0].clone()
     pos, vel = [], []
     action = torch.zeros(1, env.n_agents, 2)

@@ -19,9 +19,9 @@ import pytest
 import torch
 import yaml
 
+from hetmarl.calibration.log import MIN_STEPS, read_log
 from hetmarl.cli import main
 from hetmarl.deploy import load_export
-from hetmarl.deploy.calib_log import MIN_STEPS, read_log
 from hetmarl.paper.scales import SCALE_DIR
 from hetmarl.presets import resolve_config
 from hetmarl.training import train

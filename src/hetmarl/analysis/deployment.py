@@ -19,7 +19,7 @@ thresholds at ±2:
 In VMAS 1.5.2's give_way, ``agent_0`` (robot 1 above) spawns at x = -2 and has its goal at
 x = +2.29, and ``agent_1`` (robot 2) spawns at x = +2 with its goal at x = -2.29; so completion
 is 0 at the spawn (up to the ±0.02 spawn noise) and 1 once robot 1 is at x >= 2 and robot 2 at
-x <= -2. A run is completed when completion first reaches 1.
+x <= -2 (``envs.completion``). A run is completed when completion first reaches 1.
 
 Runs are separate resets. give_way draws its spawn noise once per reset for the whole batch, so
 N environments of one reset played with mean actions would be N copies of one run; each run i
@@ -35,12 +35,11 @@ from pathlib import Path
 import torch
 
 from hetmarl.envs import TeamEnv
+from hetmarl.envs.completion import completion
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import EVAL_SEED, load_run, policy_for
 
 STEP_SECONDS = 0.05  # give_way's world dt
-X_GOAL = 2.0  # the authors' thresholds: robot 1 to x >= 2, robot 2 to x <= -2
-X_SPAN = 8.0  # the sum of both distances at the spawn (4 + 4): completion 0 there
 STAND_IN = "hetmarl's stand-in for a real robot (a control delay and velocity-estimate noise in VMAS), not the paper's RoboMaster S1 robots"
 
 
@@ -70,11 +69,6 @@ class Deployment:
 
     def completed_within(self, seconds: float) -> int:
         return sum(t is not None and t <= seconds for t in self.completed_at)
-
-
-def completion(x1: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
-    """The authors' task completion from robot 1's (agent_0) and robot 2's (agent_1) x."""
-    return 1 - ((x1 - X_GOAL).clamp(max=0).abs() + (x2 + X_GOAL).clamp(min=0).abs()) / X_SPAN
 
 
 def deploy(

@@ -6,7 +6,7 @@ import json
 
 
 def _calibrate(args) -> int:
-    from hetmarl.deploy.calibrate import calibrate
+    from hetmarl.calibration import calibrate
 
     result = calibrate(
         args.log,

@@ -5,9 +5,8 @@
 onnxruntime as the robots would. ``robot_process`` runs one robot as its own process over a
 ``transport`` (``hetmarl robot``), ``plant`` is the simulator in the loop (``hetmarl sim-plant``)
 and ``local`` starts both on one machine (``hetmarl deploy-local``). docs/deployment.md describes
-the files and the messages on the wire. ``calibrate`` (with ``calib_log`` and ``calib_sim``) fits
-the simulator's friction, acceleration and delay to a robot's log (``hetmarl calibrate``,
-``calibrate.calibrate``; docs/calibration.md).
+the files and the messages on the wire. Fitting the simulator to a robot's log is
+``hetmarl.calibration``'s (``hetmarl calibrate``; docs/calibration.md).
 
 The export names are imported when first asked for: ``export`` needs torch, and a robot process,
 which needs only numpy, onnxruntime and zenoh, then starts in a fraction of a second.
@@ -20,12 +19,9 @@ from typing import TYPE_CHECKING, Any
 from hetmarl.deploy.runtime import Robot, load_export, load_robot, neighbours, team_step
 
 if TYPE_CHECKING:
-    from hetmarl.deploy.calib_log import RobotLog, read_log
-    from hetmarl.deploy.calibrate import Calibration
     from hetmarl.deploy.export import EXPORTABLE, ExportResult, export_run
 
-__all__ = ["EXPORTABLE", "Calibration", "ExportResult", "Robot", "RobotLog", "export_run", "load_export", "load_robot"]
-__all__ += ["neighbours", "read_log", "team_step"]
+__all__ = ["EXPORTABLE", "ExportResult", "Robot", "export_run", "load_export", "load_robot", "neighbours", "team_step"]
 
 
 def __getattr__(name: str) -> Any:
@@ -33,12 +29,4 @@ def __getattr__(name: str) -> Any:
         from hetmarl.deploy import export
 
         return getattr(export, name)
-    if name == "Calibration":  # the fit itself is hetmarl.deploy.calibrate.calibrate
-        from hetmarl.deploy.calibrate import Calibration
-
-        return Calibration
-    if name in ("RobotLog", "read_log"):
-        from hetmarl.deploy import calib_log
-
-        return getattr(calib_log, name)
     raise AttributeError(f"module 'hetmarl.deploy' has no attribute {name!r}")

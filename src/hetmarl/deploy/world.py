@@ -26,10 +26,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hetmarl.analysis.deployment import completion
 from hetmarl.config import Config
 from hetmarl.config_text import parse_overrides, set_key
 from hetmarl.envs import TeamEnv, check_scenario
+from hetmarl.envs.completion import completion
 from hetmarl.errors import HetmarlError
 from hetmarl.presets import check_config, resolve_config
 from hetmarl.rundir import RunDir
@@ -111,7 +111,7 @@ class SimWorld:
         }
 
     def completion(self) -> float | None:
-        """give_way: the authors' task completion (``analysis.deployment``); other scenarios: none."""
+        """give_way: the authors' task completion (``envs.completion``); other scenarios: none."""
         if not self.give_way:
             return None
         x = self.env.true_positions()[0, :, 0]

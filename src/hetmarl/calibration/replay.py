@@ -23,7 +23,7 @@ the sub-stepped integrator. Two things differ from training, both without changi
   scenario built with each candidate's own kwargs.
 
 What touches the simulator's objects (the time step, placing the replayed robot with its
-per-environment physics) is ``TeamEnv.dt`` and ``TeamEnv.free_robot`` in hetmarl.envs.
+per-environment physics) is ``TeamEnv.dt`` and ``free_robot`` in ``hetmarl.envs.free_robot``.
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ import torch
 
 from hetmarl.config import EnvConfig
 from hetmarl.envs import SCENARIOS, TeamEnv, check_scenario
+from hetmarl.envs.free_robot import free_robot
 from hetmarl.envs.physical_attributes import physical_attributes
 from hetmarl.envs.team_env import scenario_kwarg_names
 from hetmarl.errors import HetmarlError
@@ -144,7 +145,8 @@ class Replay:
         extent = 2.0 * speed * steps * self.dt
         far = CLEARANCE + extent + float(team.true_positions().abs().max())
         limit = torch.as_tensor(cands.a_range + cands.friction, dtype=torch.float32).unsqueeze(-1)
-        team.free_robot(
+        free_robot(
+            team,
             mass=self.mass * self.force_limit / limit,
             friction=torch.as_tensor(cands.friction, dtype=torch.float32).unsqueeze(-1),
             cutoff_scale=limit / self.force_limit,

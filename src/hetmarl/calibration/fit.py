@@ -2,9 +2,9 @@
 
 The paper tuned give_way's robots to the real RoboMasters (appendix C): linear friction with drag
 held at 0, the maximum acceleration, and the control delay. This module does the same fit to a
-logged trajectory of one robot (``calib_log``), replaying its commands through the scenario's own
-simulator (``calib_sim``) and choosing the parameters whose velocities match the measured ones best
-(least squares).
+logged trajectory of one robot (``calibration.log``), replaying its commands through the scenario's
+own simulator (``calibration.replay``) and choosing the parameters whose velocities match the
+measured ones best (least squares).
 
 The residual is the measured velocity against the simulated one: the parameters act on the
 velocity, and a velocity error does not accumulate the way a position error does (the position
@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from hetmarl.calibration.log import RobotLog, read_log
+from hetmarl.calibration.replay import ACCEL, DELAY, DRAG, FRICTION, Baseline, Candidates, Replay
 from hetmarl.config_text import parse_overrides
-from hetmarl.deploy.calib_log import RobotLog, read_log
-from hetmarl.deploy.calib_sim import ACCEL, DELAY, DRAG, FRICTION, Baseline, Candidates, Replay
 from hetmarl.envs import check_scenario
 from hetmarl.errors import HetmarlError
 from hetmarl.presets import resolve_config
