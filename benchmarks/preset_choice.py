@@ -5,9 +5,9 @@
                                        [--success 0.9] [--set KEY=VALUE ...] [--out DIR] [--summary-only]
 
 Each variant is a preset, optionally with a few config keys changed (``VARIANTS`` below): the
-paper's batch and model (``paper``), the fast preset (``fast``), and the two middle grounds that
-swap their models. The variants train at the same time, two at a time, one thread each, so that
-their wall times are measured under the same load. Each stops after ``--minutes`` of wall time
+paper's batch (``paper``), the fast preset's (``fast``), each with the default model (width 128,
+relu), and each with a narrow model (``-narrow``: width 48, tanh). The variants train at the same
+time, two at a time, one thread each, so that their wall times are measured under the same load. Each stops after ``--minutes`` of wall time
 (an interrupt: the run checkpoints and stops cleanly), after ``--iterations``, or when its batch
 success held ``--success`` for three iterations where the scenario has a success signal.
 
@@ -33,6 +33,8 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import yaml
+
 from hetmarl.envs.registry import spec_for
 from hetmarl.machine import describe
 from hetmarl.paper.preset_comparison import WINDOW, first_held
@@ -43,11 +45,21 @@ ROOT = Path(__file__).resolve().parent.parent
 VARIANTS: dict[str, tuple[str, list[str]]] = {
     "fast": ("fast", []),
     "paper": ("paper", []),
+    "fast-narrow": ("fast", ["model.hidden=48", "model.activation=tanh"]),
     "paper-narrow": ("paper", ["model.hidden=48", "model.activation=tanh"]),
-    "fast-wide": ("fast", ["model.hidden=128", "model.activation=relu"]),
 }
-"""Name: (preset, config keys on top). The middle grounds keep one preset's batch and PPO
-settings and take the other's model."""
+"""Name: (preset, config keys on top)."""
+
+
+def described(run_dir: Path) -> str:
+    """A run's batch and model, read from its own config.yaml (what it trained, whatever the
+    variant's name meant when it ran)."""
+    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+    ppo, model = cfg["ppo"], cfg["model"]
+    return (
+        f"{cfg.get('preset', '?')}: batch {ppo['batch_size']:,}, {ppo['epochs']} × {ppo['minibatch_size']:,}, "
+        f"lr {ppo['lr']:g}; width {model['hidden']}, {model['activation']}"
+    )
 
 
 def train_variant(args, name: str, out: Path) -> Curve:
@@ -94,14 +106,13 @@ def summarise(args, curves: dict[str, Curve], out: Path) -> str:
         f"Machine: {describe()}. Variants trained two at a time, one thread each; seconds are the runs' own "
         "training time (collection and updates).",
         "",
-        "| variant | preset and keys | iterations | frames | seconds |"
+        "| variant | preset: batch, passes × minibatch, lr; model | iterations | frames | seconds |"
         + (f" success ≥ {args.success} {WINDOW} iterations in a row, by (iteration, frames, seconds) |" if has_success else "")
         + " final evaluation |",
         "|---|---|---|---|---|" + ("---|" if has_success else "") + "---|",
     ]
     for name, c in curves.items():
-        preset, keys = VARIANTS[name]
-        row = f"| {name} | {' '.join([preset, *keys])} | {len(c.reward)} | {c.frames[-1]:,} | {c.elapsed[-1]:.0f} |"
+        row = f"| {name} | {described(out / name)} | {len(c.reward)} | {c.frames[-1]:,} | {c.elapsed[-1]:.0f} |"
         if has_success:
             at = first_held(c.success, args.success) if args.success is not None else None
             row += " not reached |" if at is None else f" {at + 1}, {c.frames[at]:,}, {c.elapsed[at]:.0f} |"
@@ -163,7 +174,9 @@ def main() -> int:
     parser.add_argument("scenario")
     parser.add_argument("--model", default="hetgppo", choices=("hetgppo", "gppo"))
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--variants", nargs="+", default=["fast", "paper"], choices=list(VARIANTS))
+    parser.add_argument(
+        "--variants", nargs="+", default=["fast", "paper"], help=f"{', '.join(VARIANTS)}; with --summary-only, any run under --out"
+    )
     parser.add_argument("--minutes", type=float, default=30.0, help="wall time each variant may train")
     parser.add_argument("--iterations", type=int, default=300)
     parser.add_argument("--success", type=float, default=0.9, help="stop a run once its batch success held this")
@@ -174,6 +187,9 @@ def main() -> int:
     args = parser.parse_args()
     out = args.out or ROOT / "runs" / "preset_choice" / f"{args.scenario}-{args.model}-{time.strftime('%Y%m%d-%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
+    unknown = [v for v in args.variants if v not in VARIANTS]
+    if unknown and not args.summary_only:
+        parser.error(f"--variants {unknown[0]!r} is not a variant; choose from {', '.join(VARIANTS)}")
     if args.summary_only:
         curves = {v: read_hetmarl(out / v) for v in args.variants}
     else:

@@ -13,6 +13,9 @@ TINY = [
     "train.checkpoint_every=1",
     # One thread: tests may share the machine, and two threads on a busy 2-core machine crawl.
     "train.update_threads=1",
+    # A narrow model keeps each test's training short; tests/data/same_numbers.json holds this width.
+    "model.hidden=48",
+    "model.activation=tanh",
 ]
 
 

@@ -14,7 +14,7 @@ def test_paper_preset_has_the_appendix_values():
     assert (p.gamma, p.gae_lambda, p.entropy_coeff, p.kl_coeff, p.kl_target) == (0.99, 0.9, 0.0, 0.01, 0.01)
     assert (cfg.model.hidden, cfg.model.activation) == (128, "relu")  # the authors' model
     fast = resolve_config("give_way", "fast").model
-    assert (fast.hidden, fast.activation) == (48, "tanh")  # the fast preset keeps the model defaults
+    assert (fast.hidden, fast.activation) == (128, "relu")  # both presets train the authors' model
 
 
 def test_scenario_defaults_then_overrides():

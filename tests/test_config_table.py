@@ -29,4 +29,4 @@ def test_every_key_has_a_row_and_a_docstring():
 
 def test_a_default_the_presets_change_shows_both():
     rows = {line.split("|")[1].strip(): line.split("|")[2].strip() for line in config_table().splitlines()[2:]}
-    assert rows["`ppo.lr`"] == "0.001 / 5e-05" and rows["`model.hidden`"] == "48 / 128" and rows["`ppo.clip`"] == "0.2"
+    assert rows["`ppo.lr`"] == "0.001 / 5e-05" and rows["`model.hidden`"] == "128" and rows["`ppo.clip`"] == "0.2"

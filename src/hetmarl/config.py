@@ -63,8 +63,8 @@ class EnvConfig:
 class ModelConfig:
     name: str = "hetgppo"
     """Model family: gppo, hetgppo, ippo, gppo-index, mappo, dico (see ``hetmarl.models``)."""
-    hidden: int = 48
-    """Width of every hidden layer (the paper preset: the authors' 128)."""
+    hidden: int = 128
+    """Width of every hidden layer (the authors' 128; their per-layer widths ranged 32-128)."""
     encoder_layers: int = 1
     """Layers of the observation encoder (observation -> z_i)."""
     message_layers: int = 1
@@ -76,8 +76,8 @@ class ModelConfig:
     """Width of the edge encoder (the authors')."""
     head_layers: int = 1
     """Hidden layers of each decoder (policy and value) after the GNN."""
-    activation: str = "tanh"
-    """Activation function: tanh, relu, elu or silu."""
+    activation: str = "relu"
+    """Activation function: relu (the authors'), tanh, elu or silu."""
     aggregation: str = "sum"
     """How messages from the neighbourhood are combined: sum or mean."""
     neighbours: str = "auto"

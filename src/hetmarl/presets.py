@@ -22,16 +22,13 @@ from hetmarl.curriculum import check_curriculum
 from hetmarl.envs.registry import scenario_defaults
 from hetmarl.models import check_model_config
 
-# The paper preset is the paper's run: appendix A's PPO settings and the authors' model (width
-# 128 and relu, their scripts' choices; hetmarl's one width stands for their per-layer widths
-# 32-128). The fast preset changes PPO and training settings only and keeps the model defaults
-# (width 48, tanh). Its iteration budget is a fallback: each built-in scenario's own budget (its
-# registry entry's ``fast``) wins, so that budget lives in one place.
+# Both presets train the model defaults (``config.ModelConfig``: the authors' width 128 and relu).
+# The paper preset is appendix A's PPO settings; the fast preset changes PPO and training settings
+# only. Its iteration budget is a fallback: each built-in scenario's own budget (its registry
+# entry's ``fast``) wins, so that budget lives in one place.
 PRESETS: dict[str, dict[str, Any]] = {
-    # The paper's appendix A, table 1, and the authors' model.
+    # The paper's appendix A, table 1.
     "paper": {
-        "model.hidden": 128,
-        "model.activation": "relu",
         "ppo.batch_size": 60_000,
         "ppo.minibatch_size": 4_096,
         "ppo.epochs": 40,
