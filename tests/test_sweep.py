@@ -149,6 +149,8 @@ def test_rerun_skips_finished_runs_untouched(local_sweep):
     assert [o.status for o in again] == ["skipped", "skipped"]
     assert [learned(o.metrics) for o in again] == [learned(o.metrics) for o in outcomes]
     assert [(o.run_dir / RESULT_FILE).stat().st_mtime_ns for o in outcomes] == mtimes
+    # The rewritten summary still says what the runs are: finished.
+    assert [r["status"] for r in csv.DictReader((out / "summary.csv").open())] == ["done", "done"]
 
 
 def test_finished_runs_of_another_config_are_refused(local_sweep):

@@ -67,8 +67,9 @@ SUMMARY_METRICS = ("rollout/reward_mean", "rollout/reward_std", "rollout/success
 
 
 def summary_csv(spec: SweepSpec, outcomes: Iterable[RunOutcome], out: Path | None = None) -> str:
-    """One row per run. ``run_dir`` is relative to ``out``, the folder the summary is written to,
-    so that a summary names no machine's paths and stays right when the folder moves."""
+    """One row per run. ``status`` is the run's state, done or failed: a run an earlier sweep
+    finished (skipped now) is done. ``run_dir`` is relative to ``out``, the folder the summary is
+    written to, so that a summary names no machine's paths and stays right when the folder moves."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     metric_columns = [m.split("/")[1] for m in SUMMARY_METRICS]
@@ -77,5 +78,6 @@ def summary_csv(spec: SweepSpec, outcomes: Iterable[RunOutcome], out: Path | Non
         metrics = ["" if math.isnan(o.metrics.get(m, math.nan)) else o.metrics[m] for m in SUMMARY_METRICS]
         params = [json.dumps(v) if not isinstance(v, str) else v for v in o.run.params.values()]
         run_dir = os.path.relpath(o.run_dir, out) if out is not None else o.run_dir
-        w.writerow([o.run_id, o.status, o.run.seed, *params, o.iterations, o.frames, *metrics, o.error or "", run_dir])
+        status = "done" if o.status == "skipped" else o.status
+        w.writerow([o.run_id, status, o.run.seed, *params, o.iterations, o.frames, *metrics, o.error or "", run_dir])
     return buf.getvalue()

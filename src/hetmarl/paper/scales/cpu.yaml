@@ -9,17 +9,18 @@ judged: true
 set:
   train.keep_checkpoints: 1
 scenarios:
-  het_mass: {iterations: 300, seeds: [0]}            # the paper's 300; about 6 min a run
-  give_way_paper: {iterations: 300, seeds: [0]}      # Fig. 4's 300 (9 M frames); about 65 min a run
-  joint_passage_size: {iterations: 250, seeds: [0]}  # the paper's 800 do not fit: 26 s an iteration
+  het_mass: {iterations: 300, seeds: [0]}            # the paper's 300
+  give_way_paper: {iterations: 300, seeds: [0]}      # Fig. 4's 300 (9 M frames)
+  joint_passage_size: {iterations: 250, seeds: [0]}  # the paper's 800 do not fit two hours
   # Fig. 8 needs a team that completes give_way in ideal simulation. With appendix B's robot-collision
-  # penalty from the start, both hetmarl and BenchMARL stop on the 6.2 plateau (docs/give_way_plateau.md);
-  # without it HetGPPO solved every seed tried by iteration 51. The departure is stated in the report.
+  # penalty from the start, both hetmarl and BenchMARL stop on the 6.2 plateau on most seeds
+  # (docs/give_way_plateau.md); without it HetGPPO solved every seed tried. The departure is stated
+  # in the report.
   give_way:
     iterations: 100
     seeds: [0]
     set: {env.kwargs.agent_collision_penalty: 0.0}
-  joint_passage: {iterations: 60, seeds: [0]}        # the paper's 1 000 do not fit: about 2 min an iteration
+  joint_passage: {iterations: 60, seeds: [0]}        # the paper's 1 000 do not fit: its simulator step is slow
 training_noise: [0.0, 0.2]
 noise_levels: [0.0, 2.0, 9]
 episodes: 100
