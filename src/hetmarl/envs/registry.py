@@ -116,7 +116,6 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             eval_rounds=4,
             episode_metrics=("pos_rew", "final_rew", "agent_collision_rew", "obstacle_collision_rew"),
             # One paper iteration was one 30 000-frame batch, as the fast preset's; Fig. 4 ran 300.
-            # HetGPPO reached success 0.9 at fast iteration 47 (seed 0); GPPO had not by 150.
             fast={"train.iterations": 150},  # 4.5 M frames: half what GPPO needed in the paper
             departures=(
                 "pos_shaping_factor 100, final_reward 200, done_on_completion: the paper-era reward, "
@@ -164,7 +163,7 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             max_steps=300,
             success="passed",
             episode_metrics=("pos_rew", "rot_rew", "collision_rew"),
-            fast={"train.iterations": 40},  # 76 ms per simulator step: ~25 s per iteration on 2 cores
+            fast={"train.iterations": 40},  # fewer: its simulator step is the slowest of the built-in scenarios
         ),
         ScenarioSpec(
             name="navigation",

@@ -5,10 +5,7 @@ preset: fast
 judged: true
 set: {}
 # Iterations come from each scenario's `fast` budget (the scenario registry, `hetmarl
-# scenarios`), the one place that owns them: het_mass 40, give_way 120 (HetGPPO solves it at
-# 20-51 without the robot-collision penalty, not within 120 with it), give_way_paper 150
-# (4.5 M frames, half the ~9 M frames GPPO needed in the paper), joint_passage_size 100,
-# joint_passage 40 (its simulator step takes 76 ms).
+# scenarios`), the one place that owns them.
 scenarios:
   het_mass: {seeds: [0]}
   give_way: {seeds: [0]}           # only Fig. 8 trains it; it deploys one model of each kind
