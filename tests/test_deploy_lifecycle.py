@@ -182,6 +182,10 @@ def maps_mention(pid: int, word: str) -> bool:
 
 
 def _as_from_a_shell() -> None:
+    """Start deploy-local with SIGINT and SIGTERM as an interactive shell's foreground job has
+    them. A test run started in the background by a non-interactive shell (``pytest &``, as CI
+    harnesses often do) inherits SIGINT ignored, and so would every child it starts: a Ctrl-C
+    sent before deploy-local installs its own handlers would then be lost."""
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, signal.SIG_DFL)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})

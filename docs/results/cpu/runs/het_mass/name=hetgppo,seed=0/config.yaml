@@ -14,19 +14,20 @@ env:
   pos_node_feature: false
 model:
   name: hetgppo
-  hidden: 48
+  hidden: 128
   encoder_layers: 1
   message_layers: 1
   edge_layers: 1
   edge_hidden: 32
   head_layers: 1
-  activation: tanh
+  activation: relu
   aggregation: sum
   neighbours: auto
   max_neighbours: 8
   init_std: 1.0
   snd_target: -1.0
   snd_tau: 0.01
+  snd_on: policy
 ppo:
   batch_size: 12000
   rollout_steps: null
@@ -48,8 +49,6 @@ train:
   seed: 0
   device: auto
   threads: 1
-  collect_workers: 1
-  collect_ahead: false
   update_threads: 1
   precision: fp32
   compile: false
