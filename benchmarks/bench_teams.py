@@ -74,10 +74,7 @@ def main() -> None:
     ap.add_argument("--set", nargs="*", default=[], help="config overrides of every measurement")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    print(
-        f"machine: {describe()}, "
-        f"load average {os.getloadavg()[0]:.1f} at the start"
-    )
+    print(f"machine: {describe()}, load average {os.getloadavg()[0]:.1f} at the start")
     first = trainer_for(args.sizes[0], "dense", args).cfg
     print(
         f"navigation, {args.model}, comm_range {args.comm_range}, K = model.max_neighbours = {first.model.max_neighbours}, "

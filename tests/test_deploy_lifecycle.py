@@ -63,9 +63,7 @@ class Launch:
         env = {**os.environ, "TMPDIR": str(self.scratch)}
         # Started as a shell starts a command: SIGINT and SIGTERM at their defaults and unblocked,
         # whatever this test process's earlier tests left in its own signal state.
-        self.proc = subprocess.Popen(
-            argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=_as_from_a_shell
-        )
+        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=_as_from_a_shell)
         self.out: list[str] = []
         self.err: list[str] = []
         streams = ((self.proc.stdout, self.out), (self.proc.stderr, self.err))

@@ -13,7 +13,7 @@ from hetmarl.curriculum import Callback
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import evaluate
 from hetmarl.logger import read_metrics
-from hetmarl.threads import sigint_deferred, torch_threads
+from hetmarl.threads import sigint_armed, sigint_deferred, torch_threads
 from hetmarl.training import train
 from test_checkpoint import comparable
 
@@ -131,3 +131,29 @@ def test_sigint_deferred_without_a_ctrl_c_raises_nothing_and_restores_the_handle
     with sigint_deferred():
         assert signal.getsignal(signal.SIGINT) is not before  # held back while the block runs
     assert signal.getsignal(signal.SIGINT) is before
+
+
+def test_sigint_armed_gives_an_ignored_ctrl_c_back_for_the_block_only():
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a command started with & inherits it
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with sigint_armed():
+                os.kill(os.getpid(), signal.SIGINT)
+                for _ in range(1000):  # the handler runs between bytecodes: give it some
+                    pass
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+def test_sigint_armed_keeps_a_handler_the_caller_installed():
+    caught: list[int] = []
+    before = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        with sigint_armed():
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):
+                pass
+        assert caught == [signal.SIGINT]
+    finally:
+        signal.signal(signal.SIGINT, before)

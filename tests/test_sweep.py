@@ -238,6 +238,42 @@ def test_killed_sweep_resumes_where_it_stopped(tmp_path):
     assert {p.parent.name: p.stat().st_mtime_ns for p in out.glob(f"*/{RESULT_FILE}") if p.parent.name in finished} == finished
 
 
+def _started_from_a_script() -> None:
+    """A new session (so the test sees every worker), and SIGINT ignored, as a command that a
+    script starts with ``&`` inherits it."""
+    os.setsid()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def test_a_sigint_sent_to_a_background_sweep_alone_stops_its_runs(tmp_path):
+    """``hetmarl sweep ... &`` from a script, then ``kill -INT`` of the sweep's own pid: the
+    workers get no signal from a terminal, so the sweep must pass it on; the runs in flight save
+    their last iteration, nothing outlives the sweep, and the same command continues them."""
+    path = tmp_path / "sweep.yaml"
+    path.write_text(yaml.safe_dump(sweep_dict(set={**TINY_SET, "train.iterations": 10_000})))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "hetmarl", "sweep", str(path), "--out", str(out), "--workers", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_started_from_a_script)
+    deadline = time.monotonic() + 120
+    metrics = [out / run / "metrics.csv" for run in ("name=gppo,seed=0", "name=hetgppo,seed=0")]
+    while not all(m.is_file() and m.read_text().count("\n") >= 3 for m in metrics):
+        assert proc.poll() is None and time.monotonic() < deadline, "the sweep ended or stalled before both runs trained"
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "rerun the same command to continue" in err
+    deadline = time.monotonic() + 15
+    while _live_processes_in_group(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _live_processes_in_group(proc.pid), "workers outlived the sweep"
+    for m in metrics:
+        rows = read_metrics(m)
+        saved = sorted(m.parent.glob("checkpoints/iter_*.pt"))
+        assert rows and saved, (m, err)
+        assert int(saved[-1].stem.split("_")[1]) == rows[-1]["iteration"] < 10_000, ([p.name for p in saved], rows[-1], err)
+
+
 def test_a_ctrl_c_while_a_workers_run_is_set_up_stops_that_run(tmp_path, monkeypatch):
     """A pool worker as run_local starts one: a Ctrl-C that comes while the run builds its env
     and model stops the run then, not after it has trained to the end."""

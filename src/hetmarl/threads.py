@@ -1,6 +1,10 @@
 """Process-wide state changed only for the duration of a ``with`` block: torch's CPU thread
 count, and what Ctrl-C does; and how many cores this process may use.
 
+A command that a script starts with ``&`` inherits SIGINT ignored (POSIX shells do this for
+background jobs without job control), so ``kill -INT`` would do nothing; ``sigint_armed`` gives
+such a process Python's Ctrl-C back for as long as it trains.
+
 ``torch.set_num_threads`` is process-wide: a library call that sets it and returns leaves the
 caller's program running at a thread count it never chose.
 """
@@ -9,6 +13,7 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -49,3 +54,19 @@ def sigint_deferred() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
     if caught:
         raise KeyboardInterrupt
+
+
+@contextmanager
+def sigint_armed() -> Iterator[None]:
+    """Run the block with Ctrl-C (SIGINT) raising ``KeyboardInterrupt``, also where this process
+    inherited SIGINT ignored, then restore what it was. A handler the caller installed is kept.
+    Outside the main thread, where no handler can be set, the block runs as it is."""
+    previous = signal.getsignal(signal.SIGINT)
+    rearm = threading.current_thread() is threading.main_thread() and previous in (None, signal.SIG_IGN)
+    if rearm:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        if rearm:
+            signal.signal(signal.SIGINT, previous if previous is not None else signal.SIG_DFL)

@@ -292,4 +292,3 @@ class TeamEnv:
     def render(self, index: int = 0):
         """One RGB frame of env ``index`` (headless)."""
         return self.env.render(mode="rgb_array", env_index=index, visualize_when_rgb=False)
-

@@ -39,6 +39,7 @@ from hetmarl.paper.preset_comparison import preset_lines
 from hetmarl.paper.scales import load_scale
 from hetmarl.paper.settings import FIGURE_NOTES, PAPER_TRAINED, SCENARIO_NOTES
 from hetmarl.rundir import RunDir
+from hetmarl.threads import sigint_armed
 from hetmarl.training.sizing import num_envs_for
 
 
@@ -51,7 +52,8 @@ def reproduce(name: str, scale: str = "quick", out: str | Path = "reproduce", wo
     fig_dir.mkdir(parents=True, exist_ok=True)
     ctx = Context(name, plan, fig_dir, workers, ray)
     start = time.perf_counter()
-    FIGURES[name][0](ctx)
+    with sigint_armed():  # its trainings and evaluations stop on kill -INT, also when started with &
+        FIGURES[name][0](ctx)
     wall = time.perf_counter() - start
     return write_report(ctx, wall)
 

@@ -7,6 +7,7 @@ run as a Ray task (``num_cpus=1``) to a local Ray instance or a cluster. Both yi
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -16,7 +17,7 @@ import signal
 import socket
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Generator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -24,7 +25,7 @@ from typing import Any
 
 from hetmarl.errors import HetmarlError
 from hetmarl.sweeps.spec import RESULT_FILE, RunOutcome, RunSpec, config_difference, finished_outcome
-from hetmarl.threads import usable_cores
+from hetmarl.threads import sigint_armed, usable_cores
 
 
 def error_line(err: BaseException) -> str:
@@ -36,6 +37,7 @@ def error_line(err: BaseException) -> str:
 
 # --------------------------------------------------------------------------- one run
 _in_run: list[bool] = [False]  # set while ``run_one`` runs in this process: Ctrl-C then stops it
+_stopping: list[bool] = [False]  # set by the Ctrl-C that stops the run: a second one must not cut its save short
 
 
 def run_one(run: RunSpec, out: str) -> RunOutcome:
@@ -44,7 +46,7 @@ def run_one(run: RunSpec, out: str) -> RunOutcome:
     Never raises for a bad run: the error comes back as a failed outcome, and so does a Ctrl-C
     before its training loop has started (nothing to save yet).
     """
-    _in_run[0] = True
+    _in_run[0], _stopping[0] = True, False
     try:
         return _run_one(run, out)
     finally:
@@ -108,8 +110,10 @@ def _failed(run: RunSpec, run_dir: Path, error: str, start: float, worker: str =
 def _sigint_in_worker(signum: int, frame) -> None:
     """An idle worker lets Ctrl-C pass (no traceback per process); a worker with a run in flight
     stops it at once, whether the run is still being set up or already training (train() then
-    saves its last iteration and reports itself interrupted)."""
-    if _in_run[0]:
+    saves its last iteration and reports itself interrupted). A Ctrl-C can arrive twice, from the
+    terminal and forwarded by the sweep: only the first stops the run."""
+    if _in_run[0] and not _stopping[0]:
+        _stopping[0] = True
         raise KeyboardInterrupt
 
 
@@ -126,7 +130,7 @@ def _init_worker(parent_pid: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
-def run_local(runs: list[RunSpec], out: Path, workers: int | None) -> Iterator[RunOutcome]:
+def run_local(runs: list[RunSpec], out: Path, workers: int | None) -> Generator[RunOutcome, None, None]:
     n = max(1, min(workers or usable_cores(), len(runs)))
     # spawn, not fork: a fresh interpreter per worker shares no torch threads or locks with us.
     ctx = multiprocessing.get_context("spawn")
@@ -135,22 +139,31 @@ def run_local(runs: list[RunSpec], out: Path, workers: int | None) -> Iterator[R
     # even after a Ctrl-C, which stops only the runs in flight.
     queue, in_flight = list(runs), dict[Any, RunSpec]()
     try:
-        while queue or in_flight:
-            while queue and len(in_flight) < n:
-                run = queue.pop(0)
-                try:
-                    in_flight[pool.submit(run_one, run, str(out))] = run
-                except BrokenProcessPool as err:
-                    yield _worker_died(run, out, err)
-            if not in_flight:
-                continue
-            done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
-            for future in done:
-                run = in_flight.pop(future)
-                try:
-                    yield future.result()
-                except Exception as err:  # BrokenProcessPool: a worker was killed (e.g. out of memory)
-                    yield _worker_died(run, out, err)
+        with sigint_armed():  # a sweep started with & by a script still stops on kill -INT
+            while queue or in_flight:
+                while queue and len(in_flight) < n:
+                    run = queue.pop(0)
+                    try:
+                        in_flight[pool.submit(run_one, run, str(out))] = run
+                    except BrokenProcessPool as err:
+                        yield _worker_died(run, out, err)
+                if not in_flight:
+                    continue
+                done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+                for future in done:
+                    run = in_flight.pop(future)
+                    try:
+                        yield future.result()
+                    except Exception as err:  # BrokenProcessPool: a worker was killed (e.g. out of memory)
+                        yield _worker_died(run, out, err)
+    except (KeyboardInterrupt, GeneratorExit):  # GeneratorExit: the caller stopped reading outcomes (its own Ctrl-C)
+        # A terminal's Ctrl-C reaches the workers too, but a SIGINT sent to the sweep alone does
+        # not: pass it on, so the runs in flight save and stop instead of training to the end.
+        for worker in multiprocessing.active_children():
+            if worker.pid is not None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(worker.pid, signal.SIGINT)
+        raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
@@ -168,7 +181,7 @@ def import_ray():
     return ray
 
 
-def run_ray(runs: list[RunSpec], out: Path, workers: int | None, address: str) -> Iterator[RunOutcome]:
+def run_ray(runs: list[RunSpec], out: Path, workers: int | None, address: str) -> Generator[RunOutcome, None, None]:
     ray = import_ray()
     started = not ray.is_initialized()
     if started:

@@ -3,6 +3,7 @@ sweep's record (``sweep.yaml``) and ``summary.csv`` in its output directory."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -55,9 +56,10 @@ def run_sweep(
     pending = [r for r in runs if r.run_id not in outcomes]
     if pending:
         stream = backends.run_local(pending, out, workers) if ray is None else backends.run_ray(pending, out, workers, ray)
-        for outcome in stream:
-            outcomes[outcome.run_id] = outcome
-            report(outcome)
+        with contextlib.closing(stream):  # on an error here (a Ctrl-C), the backend stops its runs now
+            for outcome in stream:
+                outcomes[outcome.run_id] = outcome
+                report(outcome)
     ordered = [outcomes[r.run_id] for r in runs]
     atomic_write_text(out / "summary.csv", summary_csv(spec, ordered, out))
     return ordered

@@ -12,7 +12,6 @@ from __future__ import annotations
 import copy
 import math
 import shutil
-import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +26,7 @@ from hetmarl.logger import MetricsLogger, progress_bar, progress_postfix
 from hetmarl.ppo import NonFiniteError
 from hetmarl.presets import check_config
 from hetmarl.rundir import read_config
-from hetmarl.threads import sigint_deferred, torch_threads, usable_cores
+from hetmarl.threads import sigint_armed, sigint_deferred, torch_threads, usable_cores
 from hetmarl.training.sizing import update_threads_for
 from hetmarl.training.trainer import Trainer
 
@@ -105,7 +104,8 @@ def train(
                 shutil.rmtree(run_dir)
             run_dir.mkdir(parents=True)
         atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-        return _loop(trainer, run_dir, resumed=state is not None, progress=progress, tensorboard=tensorboard)
+        with sigint_armed():  # also when started with & by a script: Ctrl-C saves and stops
+            return _loop(trainer, run_dir, resumed=state is not None, progress=progress, tensorboard=tensorboard)
 
 
 def _resume_point(run_dir: Path) -> tuple[Config, dict | None]:
@@ -145,9 +145,6 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
     snapshot = copy.deepcopy(trainer.state_dict())
     metrics: dict[str, float] = {}
     last_save = time.monotonic()
-    previous_sigint = signal.getsignal(signal.SIGINT)
-    if previous_sigint is None or previous_sigint is signal.SIG_IGN:
-        signal.signal(signal.SIGINT, signal.default_int_handler)  # e.g. started in the background
     recent_success: list[float] = []
     try:
         while trainer.iteration < cfg.train.iterations:
@@ -179,7 +176,6 @@ def _loop(trainer: Trainer, run_dir: Path, resumed: bool, progress: bool, tensor
         path = ckpts.save(snapshot, is_best=False)
         raise HetmarlError(f"{err} at iteration {trainer.iteration + 1}; the last good state is in {path}") from None
     finally:
-        signal.signal(signal.SIGINT, previous_sigint if previous_sigint is not None else signal.SIG_DFL)
         logger.close()
         if bar is not None:
             bar.close()
