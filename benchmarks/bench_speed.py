@@ -31,7 +31,7 @@ import time
 import torch
 
 from hetmarl.envs import TeamEnv
-from hetmarl.machine import describe, product_rates, seconds_per_call
+from hetmarl.machine import bf16_native, describe, product_rates, seconds_per_call
 from hetmarl.models import build_model
 from hetmarl.models.layers import ACTIVATIONS
 from hetmarl.ppo import collect
@@ -243,9 +243,18 @@ def profile_step(trainer: Trainer, steps: int = 10) -> str:
             phases.append([t1 - t0, t2 - t1, t3 - t2, time.perf_counter() - t3])
     med = [1000 * statistics.median(p) for p in zip(*phases[2:])]
     flops = step_flops(trainer, mb, coeff)
+    # The products' own time at the rate this machine reaches for the layers' shape right now: in
+    # bf16 where the hardware has it (what a bf16 step could approach), float32 otherwise.
+    rows = cfg.ppo.minibatch_size * trainer.env.n_agents
+    fp32, bf16 = product_rates(rows, cfg.model.hidden, trainer.update_threads)
+    native = bf16_native(trainer.device)
+    rate, rate_name = (bf16, "bf16") if native else (fp32, "float32")
+    products_ms = flops / rate / 1e6
     return (
         f"forward+loss {med[0]:.1f} ms, backward {med[1]:.1f} ms, clip {med[2]:.1f} ms, Adam {med[3]:.1f} ms, total {sum(med):.1f} ms; "
-        f"products {flops / 1e9:.2f} GFLOP, {flops / (med[0] + med[1]) / 1e6:.0f} GFLOP/s over forward and backward"
+        f"products {flops / 1e9:.2f} GFLOP, {flops / (med[0] + med[1]) / 1e6:.0f} GFLOP/s over forward and backward; "
+        f"the products alone at this machine's {rate_name} rate ({rate:.0f} GFLOP/s): {products_ms:.1f} ms, "
+        f"step / products = {sum(med) / products_ms:.1f} (float32 rate {fp32:.0f} GFLOP/s: {sum(med) / (flops / fp32 / 1e6):.1f})"
     )
 
 
