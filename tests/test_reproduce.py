@@ -150,3 +150,17 @@ def test_reports_show_other_presets_on_their_scenarios(tmp_path):
     assert "fast at iteration 7 (0.21 M frames, 46 s)" in line
     assert "paper not within 3 iterations (0.18 M frames, 210 s)" in line
     assert preset_lines(tmp_path, ["give_way"]) == []
+
+
+def test_other_presets_without_a_success_signal_show_their_returns(tmp_path):
+    from hetmarl.paper.preset_comparison import preset_lines
+
+    folder = tmp_path / "presets" / "het_mass-hetgppo"
+    folder.mkdir(parents=True)
+    rows = ["variant,iteration,frames,reward_mean,success,elapsed_s"]
+    for i in range(1, 6):
+        rows.append(f"fast,{i},{i * 12000},{float(i)},nan,{i * 3.0}")  # het_mass has no success
+    (folder / "curves.csv").write_text("\n".join(rows) + "\n")
+    [line] = preset_lines(tmp_path, ["het_mass"])
+    assert "no success signal" in line and "success ≥" not in line
+    assert "fast 4.00 at iteration 5 (0.06 M frames, 15 s)" in line  # the mean of iterations 3, 4, 5

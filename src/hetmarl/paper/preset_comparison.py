@@ -4,7 +4,9 @@ A report trains with one preset. Whether a claim about iterations or frames fail
 the task, the trainer or the preset's batch shows when the same scenario was also trained with
 the other presets side by side (``OUT/presets/SCENARIO-*``, as ``preset_choice.py --out`` wrote
 it: ``curves.csv`` with each variant's per-iteration record). The report then lists, per variant,
-when its batch success first held the threshold and at what cost in frames and seconds.
+when its batch success first held the threshold and at what cost in frames and seconds; for a
+scenario without a success signal (no variant's batch ever had one), its batch return over the
+last ``WINDOW`` iterations, frames and seconds instead.
 """
 
 from __future__ import annotations
@@ -33,6 +35,10 @@ class VariantRecord:
     """The iteration ending the first ``WINDOW`` in a row of success >= ``THRESHOLD`` (None: never)."""
     solved_frames: int | None
     solved_seconds: float | None
+    has_success: bool
+    """Some iteration's batch had a success rate (a scenario without a success signal has none)."""
+    last_return: float
+    """The mean batch return per agent of the last ``WINDOW`` iterations."""
 
 
 def _number(text: str) -> float:
@@ -62,8 +68,10 @@ def first_held(success: list[float], threshold: float = THRESHOLD) -> int | None
 
 
 def _record(name: str, rows: list[dict]) -> VariantRecord:
-    at = first_held([_number(r["success"]) for r in rows])
+    success = [_number(r["success"]) for r in rows]
+    at = first_held(success)
     last = rows[-1]
+    returns = [_number(r["reward_mean"]) for r in rows[-WINDOW:]]
     return VariantRecord(
         variant=name,
         iterations=int(last["iteration"]),
@@ -72,6 +80,8 @@ def _record(name: str, rows: list[dict]) -> VariantRecord:
         solved_at=None if at is None else int(rows[at]["iteration"]),
         solved_frames=None if at is None else int(float(rows[at]["frames"])),
         solved_seconds=None if at is None else float(rows[at]["elapsed_s"]),
+        has_success=any(not math.isnan(x) for x in success),
+        last_return=sum(returns) / len(returns),
     )
 
 
@@ -83,15 +93,21 @@ def preset_lines(out_root: Path, scenarios: list[str]) -> list[str]:
             records = read_comparison(folder)
             if not records:
                 continue
-            parts = []
-            for r in records:
-                if r.solved_at is None or r.solved_frames is None or r.solved_seconds is None:
-                    parts.append(f"{r.variant} not within {r.iterations} iterations ({r.frames / 1e6:.2f} M frames, {r.seconds:.0f} s)")
-                else:
-                    parts.append(f"{r.variant} at iteration {r.solved_at} ({r.solved_frames / 1e6:.2f} M frames, {r.solved_seconds:.0f} s)")
-            lines.append(
-                f"- `{folder.name}`, success ≥ {THRESHOLD} for {WINDOW} iterations in a row: "
-                + "; ".join(parts)
-                + f" ([summary](../../presets/{folder.name}/summary.md))"
-            )
+            if any(r.has_success for r in records):
+                heading = f"success ≥ {THRESHOLD} for {WINDOW} iterations in a row"
+                parts = [_when_solved(r) for r in records]
+            else:
+                heading = f"no success signal; batch return of the last {WINDOW} iterations"
+                parts = [f"{r.variant} {r.last_return:.2f} at iteration {r.iterations} ({_cost(r)})" for r in records]
+            lines.append(f"- `{folder.name}`, {heading}: " + "; ".join(parts) + f" ([summary](../../presets/{folder.name}/summary.md))")
     return lines
+
+
+def _when_solved(r: VariantRecord) -> str:
+    if r.solved_at is None or r.solved_frames is None or r.solved_seconds is None:
+        return f"{r.variant} not within {r.iterations} iterations ({_cost(r)})"
+    return f"{r.variant} at iteration {r.solved_at} ({r.solved_frames / 1e6:.2f} M frames, {r.solved_seconds:.0f} s)"
+
+
+def _cost(r: VariantRecord) -> str:
+    return f"{r.frames / 1e6:.2f} M frames, {r.seconds:.0f} s"
