@@ -6,7 +6,8 @@
 
 Each variant is a preset, optionally with a few config keys changed (``VARIANTS`` below): the
 paper's batch (``paper``), the fast preset's (``fast``), each with the default model (width 128,
-relu), and each with a narrow model (``-narrow``: width 48, tanh). The variants train at the same
+relu), and each with a narrow model (``-narrow``: width 48, tanh); ``fast-fp32`` is the fast
+preset with its update in float32 where the default (auto) picks bf16. The variants train at the same
 time, two at a time, one thread each, so that their wall times are measured under the same load. Each stops after ``--minutes`` of wall time
 (an interrupt: the run checkpoints and stops cleanly), after ``--iterations``, or when its batch
 success held ``--success`` for three iterations where the scenario has a success signal.
@@ -47,6 +48,7 @@ VARIANTS: dict[str, tuple[str, list[str]]] = {
     "paper": ("paper", []),
     "fast-narrow": ("fast", ["model.hidden=48", "model.activation=tanh"]),
     "paper-narrow": ("paper", ["model.hidden=48", "model.activation=tanh"]),
+    "fast-fp32": ("fast", ["train.precision=fp32"]),
 }
 """Name: (preset, config keys on top)."""
 
@@ -58,7 +60,7 @@ def described(run_dir: Path) -> str:
     ppo, model = cfg["ppo"], cfg["model"]
     return (
         f"{cfg.get('preset', '?')}: batch {ppo['batch_size']:,}, {ppo['epochs']} × {ppo['minibatch_size']:,}, "
-        f"lr {ppo['lr']:g}; width {model['hidden']}, {model['activation']}"
+        f"lr {ppo['lr']:g}; width {model['hidden']}, {model['activation']}; update in {cfg['train'].get('precision', 'fp32')}"
     )
 
 

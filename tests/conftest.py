@@ -16,6 +16,9 @@ TINY = [
     # A narrow model keeps each test's training short; tests/data/same_numbers.json holds this width.
     "model.hidden=48",
     "model.activation=tanh",
+    # float32 on every machine (the default, auto, is bf16 where the hardware has it), so that a
+    # test's numbers do not depend on the CPU it runs on.
+    "train.precision=fp32",
 ]
 
 

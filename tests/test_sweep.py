@@ -163,6 +163,16 @@ def test_finished_runs_of_another_config_are_refused(local_sweep):
         run_sweep(load_sweep(shorter), out_dir=out)
 
 
+def test_precision_auto_is_what_each_run_resolved_when_it_started(local_sweep):
+    out, outcomes, _ = local_sweep
+    recorded = yaml.safe_load((outcomes[0].run_dir / "config.yaml").read_text())["train"]["precision"]
+    assert recorded in ("fp32", "bf16")  # resolved for this machine, never "auto"
+    assert [o.status for o in run_sweep(load_sweep(sweep_dict()), out_dir=out)] == ["skipped", "skipped"]
+    other = "bf16" if recorded == "fp32" else "fp32"
+    with pytest.raises(HetmarlError, match=f"train.precision is '{recorded}' there and '{other}' in the sweep"):
+        run_sweep(load_sweep(sweep_dict(set={**TINY_SET, "train.precision": other})), out_dir=out)
+
+
 def test_a_longer_sweep_extends_finished_runs(local_sweep, tmp_path):
     src, outcomes, _ = local_sweep
     out = tmp_path / "out"

@@ -3,6 +3,7 @@ computed, not what it is: same loss and gradients within the option's rounding, 
 
 import pytest
 import torch
+import yaml
 
 from conftest import TINY, tiny_config
 from hetmarl.envs import TeamEnv
@@ -10,7 +11,7 @@ from hetmarl.machine import bf16_native
 from hetmarl.models import build_model
 from hetmarl.ppo import collect, make_batch
 from hetmarl.ppo.update import ppo_loss, update
-from hetmarl.training import Trainer
+from hetmarl.training import Trainer, train
 from hetmarl.training.loss_fn import make_loss_fn
 
 
@@ -100,3 +101,11 @@ def test_trainer_builds_the_loss_its_config_asks_for():
     metrics = trainer.run_iteration()
     assert torch.isfinite(torch.tensor(metrics["train/policy_loss"]))
     assert Trainer(tiny_config("het_mass", "hetgppo")).loss_fn is ppo_loss
+
+
+def test_a_run_records_what_precision_auto_resolved_to(tmp_path):
+    cfg = tiny_config("het_mass", "gppo", extra=["train.precision=auto", "train.iterations=1"])
+    train(cfg, out=tmp_path / "run", tensorboard=False)
+    recorded = yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())["train"]["precision"]
+    assert recorded == ("bf16" if bf16_native(torch.device("cpu")) else "fp32")  # a resume reads this, on any machine
+    assert cfg.train.precision == "auto"  # the caller's config is left as it was

@@ -151,9 +151,10 @@ class TrainConfig:
     update_threads: int | None = None
     """torch CPU threads for the PPO update. None: every usable core, recorded in config.yaml when
     the run starts (it changes summation order, so a resume keeps it). Sweeps use 1 per run."""
-    precision: str = "fp32"
+    precision: str = "auto"
     """The update's forward pass: fp32, bf16 (autocast; loss, gradients and Adam's state stay
-    float32) or auto (bf16 where the hardware has it natively)."""
+    float32) or auto: bf16 where the hardware computes it natively (CUDA, or a CPU with AVX-512
+    BF16 or AMX), fp32 elsewhere, resolved and recorded in config.yaml when the run starts."""
     compile: bool = False
     """torch.compile the update's minibatch loss (compiled when the run starts; on CPU it needs a C++ compiler)."""
     checkpoint_every: int = 10

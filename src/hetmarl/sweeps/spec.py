@@ -229,7 +229,8 @@ def default_out_dir(spec: SweepSpec) -> Path:
 def config_difference(run_dir: Path, cfg: Config) -> str | None:
     """The first key where run_dir/config.yaml differs from cfg (None: same config), except that
     a run with fewer ``train.iterations`` than cfg is the same run, to be extended (a longer scale,
-    or a run continued in a later sitting, goes on from where it stopped)."""
+    or a run continued in a later sitting, goes on from where it stopped), and that
+    ``train.precision=auto`` is whatever the run resolved it to when it started."""
     if not (run_dir / "config.yaml").is_file():
         return "it has no config.yaml"
     try:
@@ -239,6 +240,8 @@ def config_difference(run_dir: Path, cfg: Config) -> str | None:
     ours = _flat(cfg.to_dict())
     for key in sorted(set(ours) | set(theirs)):
         if key == "train.iterations" and theirs.get(key, 0) <= ours.get(key, 0):
+            continue
+        if key == "train.precision" and ours.get(key) == "auto":
             continue
         if ours.get(key) != theirs.get(key):
             return f"{key} is {theirs.get(key)!r} there and {ours.get(key)!r} in the sweep"

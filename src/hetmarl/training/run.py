@@ -27,8 +27,8 @@ from hetmarl.ppo import NonFiniteError
 from hetmarl.presets import check_config
 from hetmarl.rundir import read_config
 from hetmarl.threads import sigint_armed, sigint_deferred, torch_threads, usable_cores
-from hetmarl.training.sizing import update_threads_for
-from hetmarl.training.trainer import Trainer
+from hetmarl.training.sizing import precision_for, update_threads_for
+from hetmarl.training.trainer import Trainer, resolve_device
 
 STOP_WINDOW = 3
 """Iterations whose training success must all reach ``train.stop_at_success`` to stop early: one
@@ -86,8 +86,10 @@ def train(
             raise HetmarlError(f"run directory {str(run_dir)!r} already exists; pass --resume to continue it or --overwrite")
         state = None
         cfg = copy.deepcopy(cfg)  # resolved fields below must not leak into the caller's object
+        # Recorded in config.yaml as resolved here, so a resume (on any machine) computes the same.
         if cfg.train.update_threads is None:
-            cfg.train.update_threads = update_threads_for(cfg, usable_cores())  # recorded, so a resume computes the same
+            cfg.train.update_threads = update_threads_for(cfg, usable_cores())
+        cfg.train.precision = precision_for(cfg, resolve_device(cfg.train.device))
     if iterations is not None:
         cfg.train.iterations = iterations
         check_config(cfg)
