@@ -169,10 +169,26 @@ def run_pair(args, seed: int, out: Path) -> tuple[Curve, Curve]:
                 if p.poll() is None:
                     p.kill()
                     p.wait()
-    if any(codes):
-        raise SystemExit(f"seed {seed}: a training failed (exit codes hetmarl {codes[0]}, peer {codes[1]}); see {out}/*-s{seed}.log")
+    if codes[0]:
+        raise SystemExit(f"seed {seed}: hetmarl's training failed (exit code {codes[0]}); see {out}/hetmarl-s{seed}.log")
+    if codes[1]:  # the summary says where the peer's curve ends and why
+        print(f"seed {seed}: the peer's training failed (exit code {codes[1]}); see {out}/peer-s{seed}.log", file=sys.stderr)
     evaluate_run(run_dir, out / f"hetmarl-s{seed}.eval.json", env)
     return read_hetmarl(run_dir), read_peer(peer_csv)
+
+
+def stopped_early(out: Path, side: str, seed: int, curve: Curve, iterations: int) -> str | None:
+    """A line for a side whose curve ends before ``iterations``, with the last error of its log."""
+    if len(curve.reward) >= iterations:
+        return None
+    log = out / f"{side}-s{seed}.log"
+    text = [line.strip() for line in (log.read_text(errors="replace").splitlines() if log.exists() else [])]
+    errors = [i for i, line in enumerate(text) if "Error" in line]
+    why = ""
+    if errors:  # the exception's line; a bare name (an assert) with the source line above it
+        last = errors[-1]
+        why = f": {text[last]}" + (f" at `{text[last - 1]}`" if ":" not in text[last] and last > 0 else "")
+    return f"- seed {seed}: {side}'s training stopped after iteration {len(curve.reward)} of {iterations} ({log.name}{why})"
 
 
 def evaluate_run(run_dir: Path, path: Path, env: dict[str, str]) -> None:
@@ -190,14 +206,21 @@ def evaluate_run(run_dir: Path, path: Path, env: dict[str, str]) -> None:
 def final_evaluations(out: Path, seeds: list[int]) -> list[str]:
     """Lines comparing both sides' final policies (mean actions, no observation noise), where
     both evaluations are on disk."""
-    pairs = []
+    pairs, alone = [], []
     for s in seeds:
         paths = (out / f"hetmarl-s{s}.eval.json", out / f"peer-s{s}.eval.json")
         if all(p.exists() for p in paths):
             pairs.append((s, *(json.loads(p.read_text()) for p in paths)))
-    if not pairs:
+        elif paths[0].exists():  # the peer has no final policy (its training stopped)
+            alone.append((s, json.loads(paths[0].read_text())))
+    if not pairs and not alone:
         return []
     lines = ["", f"Final policies, mean actions, no observation noise, {EVAL_EPISODES} episodes each:"]
+    for s, h in alone:
+        success = "" if h["success"] is None else f", success {h['success']:.2f}"
+        lines.append(f"- seed {s}: return hetmarl {h['reward_mean']:.3f}{success}; the peer has no final policy")
+    if not pairs:
+        return lines
     for s, h, p in pairs:
         success = "" if h["success"] is None else f"; success hetmarl {h['success']:.2f}, peer {p['success']:.2f}"
         lines.append(f"- seed {s}: return hetmarl {h['reward_mean']:.3f}, peer {p['reward_mean']:.3f}{success}")
@@ -273,6 +296,10 @@ def summarise(args, pairs: dict[int, tuple[Curve, Curve]], out: Path) -> str:
         ratios.append(th / tp if tp > 0 else math.nan)
         lines.append(f"- seed {s}: peer's final return {target:.3f}; reached by hetmarl at {th:.0f} s, by the peer at {tp:.0f} s")
     lines.append(f"Wall-time ratio to the peer's final return (median over seeds; NaN: hetmarl never reached it): {median(ratios):.2f}")
+    early = [stopped_early(out, side, s, pairs[s][i], args.iterations) for s in seeds for i, side in enumerate(("hetmarl", "peer"))]
+    if any(early):
+        lines += ["", "Trainings that stopped before the last iteration (the rows above end where both sides have data):"]
+        lines += [line for line in early if line]
     lines += final_evaluations(out, seeds)
     text = "\n".join(lines) + "\n"
     (out / "summary.md").write_text(text)
