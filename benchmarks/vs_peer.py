@@ -37,6 +37,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import yaml
+
 from hetmarl.envs.registry import spec_for
 from hetmarl.machine import describe, product_rates
 from hetmarl.presets import resolve_config
@@ -249,6 +251,16 @@ def time_to(curve: Curve, target: float, window: int = 3) -> float:
     return math.nan
 
 
+def trained_as(run_dir: Path) -> str:
+    """hetmarl's model and update precision, from the run's own config.yaml."""
+    try:
+        cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+        model, train = cfg["model"], cfg["train"]
+        return f"width {model['hidden']}, {model['activation']}; update in {train.get('precision', 'fp32')}"
+    except (OSError, KeyError, TypeError, yaml.YAMLError):
+        return "its config.yaml is unreadable"
+
+
 def summarise(args, pairs: dict[int, tuple[Curve, Curve]], out: Path) -> str:
     seeds = sorted(pairs)
     n = min(min(len(h.reward), len(p.reward)) for h, p in pairs.values())
@@ -261,6 +273,7 @@ def summarise(args, pairs: dict[int, tuple[Curve, Curve]], out: Path) -> str:
         "",
         f"Command: `python benchmarks/vs_peer.py {' '.join(a for a in sys.argv[1:] if a != '--summary-only')}`",
         f"Peer: {', '.join(PEER_PACKAGES)}, {PEER_TORCH}. Both sides one thread, run at the same time.",
+        f"hetmarl: {trained_as(out / f'hetmarl-s{seeds[0]}')}.",
         f"Machine: {describe()}; [4096, 48] products on one thread as this summary was written: "
         f"float32 {gauge[0]:.0f} GFLOP/s, bf16 {gauge[1]:.0f} GFLOP/s.",
         f"Seeds {seeds}; each row: the mean over seeds and over its iterations of the batch's mean return per agent.",
