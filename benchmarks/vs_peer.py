@@ -37,11 +37,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
 from hetmarl.envs.registry import spec_for
+from hetmarl.errors import HetmarlError
 from hetmarl.machine import describe, product_rates
 from hetmarl.presets import resolve_config
+from hetmarl.rundir import read_config
 from hetmarl.training.sizing import num_envs_for
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -254,11 +254,10 @@ def time_to(curve: Curve, target: float, window: int = 3) -> float:
 def trained_as(run_dir: Path) -> str:
     """hetmarl's model and update precision, from the run's own config.yaml."""
     try:
-        cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
-        model, train = cfg["model"], cfg["train"]
-        return f"width {model['hidden']}, {model['activation']}; update in {train.get('precision', 'fp32')}"
-    except (OSError, KeyError, TypeError, yaml.YAMLError):
-        return "its config.yaml is unreadable"
+        cfg = read_config(run_dir / "config.yaml")
+    except HetmarlError as err:
+        return f"its config.yaml is unreadable ({err})"
+    return f"width {cfg.model.hidden}, {cfg.model.activation}; update in {cfg.train.precision}"
 
 
 def summarise(args, pairs: dict[int, tuple[Curve, Curve]], out: Path) -> str:

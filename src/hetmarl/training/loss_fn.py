@@ -19,10 +19,17 @@ from hetmarl.machine import bf16_native
 from hetmarl.ppo.update import LossFn, ppo_loss
 
 
+def resolved_precision(precision: str, device: torch.device) -> str:
+    """``train.precision`` as the update runs it on ``device``: fp32 or bf16 (auto: bf16 where
+    the device computes it natively; emulated bf16 is slower than float32)."""
+    if precision != "auto":
+        return precision
+    return "bf16" if bf16_native(device) else "fp32"
+
+
 def make_loss_fn(precision: str, compile: bool, device: torch.device) -> LossFn:
-    """``ppo_loss`` in bf16 (``precision`` bf16, or auto where ``device`` has native bf16) or
-    float32, compiled when ``compile`` is set."""
-    bf16 = precision == "bf16" or (precision == "auto" and bf16_native(device))
+    """``ppo_loss`` in bf16 or float32 (``resolved_precision``), compiled when ``compile`` is set."""
+    bf16 = resolved_precision(precision, device) == "bf16"
     loss: LossFn = functools.partial(ppo_loss, autocast=torch.bfloat16) if bf16 else ppo_loss
     if not compile:
         return loss

@@ -27,7 +27,8 @@ from hetmarl.ppo import NonFiniteError
 from hetmarl.presets import check_config
 from hetmarl.rundir import read_config
 from hetmarl.threads import sigint_armed, sigint_deferred, torch_threads, usable_cores
-from hetmarl.training.sizing import precision_for, update_threads_for
+from hetmarl.training.loss_fn import resolved_precision
+from hetmarl.training.sizing import update_threads_for
 from hetmarl.training.trainer import Trainer, resolve_device
 
 STOP_WINDOW = 3
@@ -89,7 +90,7 @@ def train(
         # Recorded in config.yaml as resolved here, so a resume (on any machine) computes the same.
         if cfg.train.update_threads is None:
             cfg.train.update_threads = update_threads_for(cfg, usable_cores())
-        cfg.train.precision = precision_for(cfg, resolve_device(cfg.train.device))
+        cfg.train.precision = resolved_precision(cfg.train.precision, resolve_device(cfg.train.device))
     if iterations is not None:
         cfg.train.iterations = iterations
         check_config(cfg)
