@@ -1,4 +1,5 @@
-"""The simulator's step with and without the exact speed-ups of envs/physics.py, per scenario.
+"""The simulator's step with and without the exact speed-ups (envs/physics.py, envs/unpaid_collisions.py),
+per scenario.
 
     python benchmarks/bench_physics.py [--scenarios give_way navigation ...] [--envs 120 300]
                                        [--steps 100] [--repeats 5] [--set key=value ...]
@@ -8,7 +9,8 @@ its step (``exact_speedups=False``), one as every TeamEnv of the trainer runs it
 in-range actions; the two alternate, ``--repeats`` rounds of ``--steps`` steps each, so that the
 ratio is side by side. Prints the median milliseconds per step of each, their ratio, how many of
 the world's entities can neither move nor rotate, and for how many of those VMAS computes a
-friction force (the work that is skipped: only worlds with friction have any).
+friction force (the work that is skipped: only worlds with friction have any). The passage
+scenarios also skip their contact distances when contacts cost nothing (joint_passage's default).
 """
 
 from __future__ import annotations

@@ -76,3 +76,37 @@ def test_the_simulator_class_is_left_unchanged():
     TeamEnv(resolve_config("give_way").env, num_envs=2)
     assert World._apply_friction_force is before
     assert "_apply_friction_force" not in vars(TeamEnv(resolve_config("give_way").env, num_envs=2, exact_speedups=False).env.world)
+
+
+@pytest.mark.parametrize("name", ["joint_passage", "joint_passage_size"])
+def test_passage_rewards_with_and_without_a_contact_cost_match_the_unmodified_simulator(name):
+    for cost in (0.0, -0.1):
+        cfg = resolve_config(name, overrides=[f"env.kwargs.collision_reward={cost}"]).env
+        fast = play(TeamEnv(cfg, num_envs=4, seed=1, exact_speedups=True), steps=40, seed=3)
+        plain = play(TeamEnv(cfg, num_envs=4, seed=1, exact_speedups=False), steps=40, seed=3)
+        assert all(torch.equal(a, b) for a, b in zip(fast, plain, strict=True))
+
+
+def contact_distances_per_step(name: str, cost: float) -> int:
+    """How many times one step's reward asks the world for a distance."""
+    env = TeamEnv(resolve_config(name, overrides=[f"env.kwargs.collision_reward={cost}"]).env, num_envs=2)
+    world, asked = env.env.world, []
+    measure = type(world).get_distance
+
+    def counted(self, *args, **kwargs):
+        asked.append(1)
+        return measure(self, *args, **kwargs)
+
+    type(world).get_distance = counted  # the class's method: what the reward calls when it is not skipped
+    try:
+        env.reset()
+        env.step(torch.zeros(2, env.n_agents, env.act_dim))
+    finally:
+        type(world).get_distance = measure
+    assert "get_distance" not in vars(world), "the skip is undone after each reward"
+    return len(asked)
+
+
+def test_joint_passage_asks_for_no_contact_distance_when_contacts_cost_nothing():
+    assert contact_distances_per_step("joint_passage", 0.0) == 0
+    assert contact_distances_per_step("joint_passage", -0.1) > 20  # robots and package against 20 boxes

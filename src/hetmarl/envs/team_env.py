@@ -23,6 +23,7 @@ import torch
 from hetmarl.config import EnvConfig
 from hetmarl.envs.physics import skip_fixed_entity_friction
 from hetmarl.envs.registry import SCENARIOS, spec_for, world_actions
+from hetmarl.envs.unpaid_collisions import skip_unpaid_collision_distances
 from hetmarl.errors import HetmarlError
 
 
@@ -121,8 +122,8 @@ class TeamEnv:
     """
 
     def __init__(self, cfg: EnvConfig, num_envs: int, device: str | torch.device = "cpu", seed: int = 0, exact_speedups: bool = True):
-        """``exact_speedups``: skip physics work that cannot change the result (``envs.physics``);
-        False runs VMAS's step untouched, for benchmarks and the tests that compare the two."""
+        """``exact_speedups``: skip work that cannot change the result (``envs.physics``,
+        ``envs.unpaid_collisions``); False runs VMAS's step untouched, for benchmarks and the tests that compare the two."""
         import vmas
 
         check_scenario(cfg.scenario, cfg.kwargs)
@@ -147,6 +148,7 @@ class TeamEnv:
             )
         if exact_speedups:
             skip_fixed_entity_friction(self.env.world)
+            skip_unpaid_collision_distances(cfg.scenario, self.env.scenario)
         self.agents = self.env.agents
         self.n_agents = len(self.agents)
         self.obs_sizes = [int(self.env.observation_space[i].shape[0]) for i in range(self.n_agents)]
