@@ -20,9 +20,9 @@ scenarios:
     iterations: 100
     seeds: [0]
     set: {env.kwargs.agent_collision_penalty: 0.0}
-  # The paper's 1 000 do not fit; Fig. 7's four runs (two models, two noise levels) at 150 fit one
+  # The paper's 1 000 do not fit; Fig. 7's four runs (two models, two noise levels) at 100 fit one
   # sitting on two cores, and a later invocation with a larger count extends them.
-  joint_passage: {iterations: 150, seeds: [0]}
+  joint_passage: {iterations: 100, seeds: [0]}
 training_noise: [0.0, 0.2]
 noise_levels: [0.0, 2.0, 9]
 episodes: 100
