@@ -127,6 +127,29 @@ def test_agent_linear_matches_a_loop_over_agents():
         torch.testing.assert_close(y[..., a, :], x[..., a, :] @ layer.weight[a] + layer.bias[a, 0])
 
 
+@pytest.mark.parametrize("groups", [1, A])
+def test_agent_linear_counts_its_bias_per_row_or_by_a_number(groups):
+    layer = AgentLinear(groups, A, 5, 4)
+    with torch.no_grad():
+        layer.bias.normal_()
+    x, count = torch.randn(7, A, 5), torch.randint(0, 4, (7, A, 1)).float()
+    product = torch.einsum("bai,aio->bao", x, layer.weight.expand(A, 5, 4))
+    torch.testing.assert_close(layer.with_bias_times(x, count), product + count * layer.bias.expand(A, 1, 4).transpose(0, 1))
+    torch.testing.assert_close(layer.with_bias_times(x, 3), product + 3 * layer.bias.expand(A, 1, 4).transpose(0, 1))
+
+
+@pytest.mark.parametrize("comm_range", [None, 1.0])
+def test_messages_stay_in_the_autocast_precision(comm_range):
+    """Under bf16 autocast the GNN's output is bf16, as every product's is: a float32 term in the
+    sum would promote the hidden state, and every layer after it, to float32."""
+    from hetmarl.models.gnn import MessagePassing
+
+    mp = MessagePassing(A, A, 16, 1, "relu", "sum", comm_range, edge_hidden=8)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        z = torch.randn(9, A, 16).bfloat16()
+        assert mp(z, torch.randn(9, A, 2), torch.randn(9, A, 2)).dtype == torch.bfloat16
+
+
 def test_shared_and_per_agent_models_cost_the_same_parameters_per_agent():
     shared, het = make("gppo"), make("hetgppo")
     n_shared = sum(p.numel() for p in shared.parameters())

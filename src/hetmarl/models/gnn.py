@@ -218,8 +218,10 @@ class MessagePassing(nn.Module):
         else:  # (a batched matmul of tiny [A, A] matrices is slower than this broadcast)
             sum_z = (m * z.unsqueeze(-3)).sum(dim=-2)  # sum_j m_ij z_j
         sum_e = (m * edges).sum(dim=-2)  # sum_j m_ij eps_ij
-        phi = cast(AgentLinear, self.phi[0])
-        return phi(torch.cat([sum_z, sum_e], dim=-1)) + (count - 1) * phi.bias.transpose(0, 1).squeeze(0)
+        # Each neighbour's message carries phi's bias: count_i of them, all in the one product (on a
+        # full graph every receiver has the same A - 1).
+        senders_each = z.shape[-2] - 1 if self.comm_range is None and not self.sparse else count
+        return cast(AgentLinear, self.phi[0]).with_bias_times(torch.cat([sum_z, sum_e], dim=-1), senders_each)
 
     def dense_messages(self, z, edges, mask, senders) -> torch.Tensor:
         """sum_j m_ij phi_i(z_j || eps_ij), phi applied to every candidate pair (any phi, either form)."""

@@ -36,13 +36,27 @@ class AgentLinear(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         # x: [..., A, in]. Fold the leading dims into a batch and do one bmm with agents first.
-        lead = x.shape[:-2]
-        if self.shared:  # one fused matmul + bias over every agent of every sample
-            y = torch.addmm(self.bias[0, 0], x.reshape(-1, self.in_features), self.weight[0])
-            return y.reshape(*x.shape[:-1], self.out_features)
-        xa = x.reshape(-1, self.n_agents, self.in_features).transpose(0, 1)  # [A, B, in]
-        y = torch.baddbmm(self.bias, xa, self.weight)  # [A, B, out]
-        return y.transpose(0, 1).reshape(*lead, self.n_agents, self.out_features)
+        return self.product(x, self.weight, self.bias)
+
+    def with_bias_times(self, x: torch.Tensor, scale: torch.Tensor | float) -> torch.Tensor:
+        """``x @ weight + scale * bias``, the bias counted ``scale`` times: a number, or one count
+        per row (``scale [..., A, 1]``). A number scales the bias of the one product; counts
+        become one more input feature, and the bias one more row of the weight."""
+        if not isinstance(scale, torch.Tensor):
+            return self.product(x, self.weight, self.bias * scale)
+        weight = torch.cat([self.weight, self.bias], dim=1)  # [G, in + 1, out]
+        return self.product(torch.cat([x, scale.to(x.dtype)], dim=-1), weight, None)
+
+    def product(self, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
+        """``x [..., A, in] @ weight[g(a)] (+ bias[g(a)])`` for a ``weight [G, in, out]`` and ``bias [G, 1, out]``."""
+        lead, width, out = x.shape[:-2], weight.shape[1], weight.shape[2]
+        if weight.shape[0] == 1:  # one fused matmul (+ bias) over every agent of every sample
+            flat = x.reshape(-1, width)
+            y = flat @ weight[0] if bias is None else torch.addmm(bias[0, 0], flat, weight[0])
+            return y.reshape(*x.shape[:-1], out)
+        xa = x.reshape(-1, self.n_agents, width).transpose(0, 1)  # [A, B, in]
+        y = torch.bmm(xa, weight) if bias is None else torch.baddbmm(bias, xa, weight)  # [A, B, out]
+        return y.transpose(0, 1).reshape(*lead, self.n_agents, out)
 
     def extra_repr(self) -> str:
         return f"groups={self.weight.shape[0]}, in={self.in_features}, out={self.out_features}"
