@@ -31,10 +31,11 @@ def skip_unpaid_collision_distances(name: str, scenario: Any) -> None:
         return
     reward = scenario.reward
     world = scenario.world
+    # One answer for every call: the reward only compares it, never writes into it.
+    far_away = torch.full((world.batch_dim,), float("inf"), device=world.device)
 
     def far(entity_a: Any, entity_b: Any, env_index: int | None = None) -> torch.Tensor:
-        size = world.batch_dim if env_index is None else 1
-        return torch.full((size,), float("inf"), device=world.device)
+        return far_away if env_index is None else far_away[:1]
 
     def reward_without_unpaid_distances(agent: Any) -> torch.Tensor:
         if scenario.collision_reward != 0:

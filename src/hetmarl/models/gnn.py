@@ -215,13 +215,12 @@ class MessagePassing(nn.Module):
             sum_z = (m * gather_senders(z, senders)).sum(dim=-2)  # [..., i, K, H]: K << A
         elif self.comm_range is None:  # full graph: the sum over j != i is the total minus i
             sum_z = z.sum(dim=-2, keepdim=True) - z
+            count = z.shape[-2] - 1  # the same A - 1 senders for every receiver: a number, not a tensor
         else:  # (a batched matmul of tiny [A, A] matrices is slower than this broadcast)
             sum_z = (m * z.unsqueeze(-3)).sum(dim=-2)  # sum_j m_ij z_j
         sum_e = (m * edges).sum(dim=-2)  # sum_j m_ij eps_ij
-        # Each neighbour's message carries phi's bias: count_i of them, all in the one product (on a
-        # full graph every receiver has the same A - 1).
-        senders_each = z.shape[-2] - 1 if self.comm_range is None and not self.sparse else count
-        return cast(AgentLinear, self.phi[0]).with_bias_times(torch.cat([sum_z, sum_e], dim=-1), senders_each)
+        # Each neighbour's message carries phi's bias: count_i of them, all in the one product.
+        return cast(AgentLinear, self.phi[0]).with_bias_times(torch.cat([sum_z, sum_e], dim=-1), count)
 
     def dense_messages(self, z, edges, mask, senders) -> torch.Tensor:
         """sum_j m_ij phi_i(z_j || eps_ij), phi applied to every candidate pair (any phi, either form)."""
