@@ -18,7 +18,7 @@ whole observation.
 
 It prints, per frame budget, the mean return per agent (and success where the scenario has one)
 of both, averaged over the seeds; the wall time per iteration of both; hetmarl's wall time to the
-peer's final return; and it writes ``summary.md``, ``curves.csv`` and ``curves.png`` to ``--out``.
+peer's final return; it writes ``summary.md``, ``curves.csv``, ``curves.png`` and ``settings.json`` to ``--out``.
 
 The peer lives in its own virtual environment, ``.peer/`` in the repository, built on first use
 with the pinned versions below; it is never one of hetmarl's dependencies.
@@ -40,6 +40,7 @@ from pathlib import Path
 from hetmarl.envs.registry import spec_for
 from hetmarl.errors import HetmarlError
 from hetmarl.machine import describe, product_rates
+from hetmarl.paper.peer import SETTINGS, settings_of
 from hetmarl.presets import resolve_config
 from hetmarl.rundir import read_config
 from hetmarl.training.sizing import num_envs_for
@@ -153,6 +154,7 @@ def run_pair(args, seed: int, out: Path) -> tuple[Curve, Curve]:
     overrides = [*args.set, f"train.seed={seed}", "train.update_threads=1", "train.threads=1", "train.device=cpu"]
     resolved = [*overrides, f"model.name={args.model}", f"train.iterations={args.iterations}"]
     cfg = resolve_config(args.scenario, args.preset, overrides=resolved)
+    (out / SETTINGS).write_text(json.dumps(settings_of(cfg), indent=1))  # what a report compares with its runs
     spec_path = out / f"peer-s{seed}.json"
     spec_path.write_text(json.dumps(peer_spec(cfg, seed, share=args.model != "hetgppo"), indent=1))
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}

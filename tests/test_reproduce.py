@@ -1,6 +1,8 @@
 """Every ``hetmarl reproduce NAME --scale smoke`` end to end: real (tiny) runs, figures, a report."""
 
+import json
 import re
+from pathlib import Path
 
 import pytest
 
@@ -115,22 +117,40 @@ def test_the_command_line_offers_exactly_the_registered_figures_and_scales():
 
 
 def test_reports_show_the_peers_side_by_side_result_of_their_scenarios(tmp_path):
-    from hetmarl.paper.peer import peer_lines
+    from hetmarl.paper.peer import SETTINGS, peer_lines, settings_of
+    from hetmarl.presets import resolve_config
 
-    folder = tmp_path / "vs_peer" / "give_way-hetgppo-fast"
-    folder.mkdir(parents=True)
-    rows = ["side,seed,iteration,frames,reward_mean,success,elapsed_s"]
-    for seed in (0, 1):
-        for i in range(1, 9):
-            rows.append(f"hetmarl,{seed},{i},{i * 1000},{6.0 + seed},0.0,{i}")
-            rows.append(f"peer,{seed},{i},{i * 1000},{2.0 * i},{0.5 if i > 6 else 0.0},{i}")
-    (folder / "curves.csv").write_text("\n".join(rows) + "\n")
+    def comparison(name: str) -> Path:
+        folder = tmp_path / "vs_peer" / name
+        folder.mkdir(parents=True)
+        rows = ["side,seed,iteration,frames,reward_mean,success,elapsed_s"]
+        for seed in (0, 1):
+            for i in range(1, 9):
+                rows.append(f"hetmarl,{seed},{i},{i * 1000},{6.0 + seed},0.0,{i}")
+                rows.append(f"peer,{seed},{i},{i * 1000},{2.0 * i},{0.5 if i > 6 else 0.0},{i}")
+        (folder / "curves.csv").write_text("\n".join(rows) + "\n")
+        return folder
+
+    report_run = resolve_config("give_way", "fast", overrides=["env.kwargs.agent_collision_penalty=0.0"])
+    same, other = comparison("give_way-gppo-fast"), comparison("give_way-hetgppo-fast")
+    (same / SETTINGS).write_text(json.dumps(settings_of(report_run)))
+    narrow = resolve_config("give_way", "fast", overrides=["model.hidden=48", "model.activation=tanh"])
+    (other / SETTINGS).write_text(json.dumps(settings_of(narrow)))
+    comparison("give_way-unrecorded")
     (tmp_path / "vs_peer" / "give_way-broken").mkdir()  # no curves.csv: left out
-    [line] = peer_lines(tmp_path, ["give_way", "het_mass"])
-    assert "`give_way-hetgppo-fast` (2 seeds, 8 iterations = 0.01 M frames)" in line
-    assert "hetmarl 6.50, BenchMARL 12.00" in line  # the last 5 iterations: peer 8..16, mean 12
-    assert "success hetmarl 0.00, peer 0.20" in line
-    assert peer_lines(tmp_path, ["joint_passage"]) == []
+    lines = peer_lines(tmp_path, {"give_way": report_run, "het_mass": resolve_config("het_mass", "fast")})
+    assert [line.split("`")[1] for line in lines] == ["give_way-gppo-fast", "give_way-hetgppo-fast", "give_way-unrecorded"]
+    assert "(2 seeds, 8 iterations = 0.01 M frames)" in lines[0]
+    assert "hetmarl 6.50, BenchMARL 12.00" in lines[0]  # the last 5 iterations: peer 8..16, mean 12
+    assert "success hetmarl 0.00, peer 0.20" in lines[0]
+    assert "; the settings of this report's runs (" in lines[0]
+    differ = lines[1].split("settings that differ: ")[1].split(" ([summary]")[0]
+    assert "env.kwargs.agent_collision_penalty -0.1 (this report's runs: 0.0)" in differ
+    assert "model.hidden 48 (this report's runs: 128)" in differ
+    assert "model.activation tanh (this report's runs: relu)" in differ
+    assert "ppo." not in differ  # the same preset
+    assert "its settings are not recorded" in lines[2]
+    assert peer_lines(tmp_path, {"joint_passage": resolve_config("joint_passage", "fast")}) == []
 
 
 def test_reports_show_other_presets_on_their_scenarios(tmp_path):

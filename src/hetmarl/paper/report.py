@@ -99,8 +99,9 @@ def write_report(ctx: Context, wall: float) -> Path:
     lines += side_section(
         "The peer on the same tasks",
         "BenchMARL's IPPO with its GNN model, trained side by side with hetmarl on the same scenario, kwargs, "
-        "frames per iteration and PPO settings (`benchmarks/vs_peer.py`):",
-        peer_lines(out_root, scenarios),
+        "frames per iteration and PPO settings (`benchmarks/vs_peer.py`); each line names the settings in which "
+        "that comparison differs from this report's runs:",
+        peer_lines(out_root, {s: RunDir(dirs[0]).config for s, dirs in ctx.trained.items()}),
     )
     lines += side_section(
         "Other presets on the same tasks",
