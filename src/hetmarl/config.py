@@ -88,10 +88,6 @@ class ModelConfig:
     """The sparse form's K: at most this many messages per receiver, from its nearest in range."""
     init_std: float = 1.0
     """Initial action std, in units of each agent's action range (1.0 explores all of it)."""
-    value_norm: bool = True
-    """The critic predicts returns standardised by the latest batch's mean and std (PopArt), so
-    that its loss, and its share of the gradient through the layers it shares with the policy,
-    does not grow with the reward scale. A run whose config.yaml predates the key trained without it."""
     snd_target: float = -1.0
     """``dico`` only: the team's SND (mean pairwise W2 distance of the agents' action
     distributions) that DiCo holds, in normalised action units (those of ``hetero/snd``). 0: a
