@@ -35,3 +35,12 @@ def test_mean_penalty_pulls_a_saturated_mean_back_with_a_gradient_that_does_not_
     assert on > off
     # d/dpre of 0.01 * pre^2 is 0.08 at pre = 4, although tanh'(4) is only 0.0013.
     torch.testing.assert_close(grad_on - grad_off, torch.tensor(0.08), rtol=1e-3, atol=1e-5)
+
+
+def test_on_a_tanh_normal_policy_the_mean_penalty_is_on_the_mean_itself():
+    model = Saturated()
+    model.mean_is_squashed = False  # its mean is then tanh(4) as a pre-squash value
+    off, _ = ppo_loss(model, batch(), PPOConfig(), kl_coeff=0.0)
+    on, _ = ppo_loss(model, batch(), dataclasses.replace(PPOConfig(), mean_penalty=0.01), kl_coeff=0.0)
+    pre = torch.tanh(torch.tensor(4.0))
+    torch.testing.assert_close(on - off, 0.01 * pre**2, rtol=1e-4, atol=1e-6)

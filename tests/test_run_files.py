@@ -157,3 +157,17 @@ def test_sigint_armed_keeps_a_handler_the_caller_installed():
         assert caught == [signal.SIGINT]
     finally:
         signal.signal(signal.SIGINT, before)
+
+
+def test_a_config_yaml_written_before_model_distribution_reads_as_squashed_mean(tmp_path):
+    import yaml
+
+    from hetmarl.rundir import read_config
+
+    data = tiny_config("het_mass", "gppo").to_dict()
+    assert data["model"]["distribution"] == "tanh_normal"  # what a new run records
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    assert read_config(tmp_path / "config.yaml").model.distribution == "tanh_normal"
+    del data["model"]["distribution"]  # a run written before the key: it trained the squashed mean
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    assert read_config(tmp_path / "config.yaml").model.distribution == "squashed_mean"

@@ -1,6 +1,8 @@
 """SND on what reaches the world: ``--on world`` leaves out the action dimensions a scenario
 discards (het_mass's y), ``--on executed`` compares the clamped actions the environment executes,
-and DiCo holds its target on the SND that ``model.snd_on`` chooses."""
+and DiCo holds its target on the SND that ``model.snd_on`` chooses. The clamped actions are those of
+``model.distribution=squashed_mean``, which every model here uses; a tanh_normal policy refuses
+``--on executed``."""
 
 import dataclasses
 
@@ -20,7 +22,7 @@ SHORT = ["env.max_steps=50", "ppo.batch_size=200", "ppo.minibatch_size=200", "tr
 
 
 def het_mass(model="hetgppo", extra=()):
-    cfg = tiny_config("het_mass", model, extra)
+    cfg = tiny_config("het_mass", model, ["model.distribution=squashed_mean", *extra])
     env = TeamEnv(cfg.env, num_envs=8, seed=0)
     return cfg, env
 
@@ -82,7 +84,8 @@ def test_executed_actions_are_clamped_gaussians_and_equal_the_gaussians_away_fro
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("bases") / "run"
-    return train(tiny_config("het_mass", "hetgppo", SHORT), out=out, tensorboard=False, progress=False).run_dir
+    cfg = tiny_config("het_mass", "hetgppo", [*SHORT, "model.distribution=squashed_mean"])
+    return train(cfg, out=out, tensorboard=False, progress=False).run_dir
 
 
 def test_snd_says_what_it_is_taken_on(run, tmp_path, capsys):
@@ -127,3 +130,12 @@ def test_an_unknown_basis_is_one_line_naming_it():
         tiny_config("het_mass", "dico", ["model.snd_on=nowhere"])
     cfg = tiny_config("het_mass", "dico")
     assert dataclasses.asdict(cfg.model)["snd_on"] == "policy"  # the default is the authors' SND
+
+
+def test_a_tanh_normal_policy_refuses_the_clamped_basis(tmp_path, capsys):
+    with pytest.raises(HetmarlError, match="snd_on=executed.*squashed_mean"):
+        tiny_config("het_mass", "dico", ["model.snd_on=executed"])
+    run = train(tiny_config("het_mass", "hetgppo", SHORT), out=tmp_path / "run", tensorboard=False, progress=False).run_dir
+    assert main(["snd", str(run), "--episodes", "1", "--on", "executed", "--out", str(tmp_path / "snd.png")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "tanh_normal" in err and "--on policy" in err

@@ -88,6 +88,11 @@ class ModelConfig:
     """The sparse form's K: at most this many messages per receiver, from its nearest in range."""
     init_std: float = 1.0
     """Initial action std, in units of each agent's action range (1.0 explores all of it)."""
+    distribution: str = "tanh_normal"
+    """The policy's action distribution: ``tanh_normal``, a Gaussian over pre-squash actions
+    whose sample the environment executes as its tanh (BenchMARL's); or ``squashed_mean``, a
+    Gaussian around the tanh of the mean, clamped to the action range. A run whose config.yaml
+    predates the key trained with ``squashed_mean``."""
     snd_target: float = -1.0
     """``dico`` only: the team's SND (mean pairwise W2 distance of the agents' action
     distributions) that DiCo holds, in normalised action units (those of ``hetero/snd``). 0: a

@@ -44,7 +44,7 @@ def render(
         for _ in range(steps or cfg.env.episode_steps):
             mean, log_std, _ = model(obs)
             action = mean if deterministic else D.sample(mean, log_std, generator)
-            obs, *_ = env.step(action)
+            obs, *_ = env.step(D.executed(model, action))
             frames.append(env.render())
     _write_video(out, frames, fps)
     return out

@@ -27,6 +27,9 @@ CONFIG_FILE = "config.yaml"
 METRICS_FILE = "metrics.csv"
 CONFIG_SECTIONS = ("env", "model", "ppo", "train", "preset")
 """Top-level keys of every config.yaml train has written (``Config.to_dict``)."""
+ADDED_LATER = {("model", "distribution"): "squashed_mean"}
+"""Keys that config.yaml files written before them lack, with the value those runs trained with
+(the key's default describes new runs)."""
 
 
 class RunDir:
@@ -76,6 +79,9 @@ def read_config(path: str | Path) -> Config:
     missing = [key for key in CONFIG_SECTIONS if key not in data]
     if missing:
         raise HetmarlError(f"{str(path)!r} lacks {', '.join(missing)}: a run's config.yaml has every section (a truncated file?)")
+    for (section, key), value in ADDED_LATER.items():
+        if isinstance(data[section], dict):
+            data[section].setdefault(key, value)
     try:
         return checked_config_from_dict(data)
     except HetmarlError as err:

@@ -38,6 +38,7 @@ from hetmarl.envs import TeamEnv
 from hetmarl.envs.completion import completion
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import EVAL_SEED, load_run, policy_for
+from hetmarl.ppo import distributions as D
 
 STEP_SECONDS = 0.05  # give_way's world dt
 STAND_IN = "hetmarl's stand-in for a real robot (a control delay and velocity-estimate noise in VMAS), not the paper's RoboMaster S1 robots"
@@ -103,7 +104,7 @@ def deploy(
     done_at = torch.full((runs,), -1, dtype=torch.long)
     with torch.no_grad():
         for t in range(1, steps + 1):
-            obs = env.step(model(obs)[0])[0]
+            obs = env.step(D.executed(model, model(obs)[0]))[0]
             curve.append(now())
             newly = (curve[-1] >= 1.0) & (done_at < 0)
             done_at[newly] = t

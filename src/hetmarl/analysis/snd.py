@@ -117,6 +117,11 @@ def measure_snd(run_dir: str | Path, episodes: int = 20, checkpoint: str = "last
     on the basis ``on`` (one of ``SND_BASES``)."""
     check_basis(on)
     cfg, state, _ = load_run(run_dir, checkpoint)
+    if on == "executed" and cfg.model.distribution != "squashed_mean":
+        raise HetmarlError(
+            f"--on executed measures clamped Gaussians, and {str(run_dir)!r} trained a {cfg.model.distribution} "
+            "policy (squashed by tanh, never clamped); use --on policy or --on world"
+        )
     model, obs = rollout_observations(cfg, state, episodes, seed)
     with torch_threads(cfg.train.threads):
         act_dim = int(model(obs[:1])[0].shape[-1])

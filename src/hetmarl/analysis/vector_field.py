@@ -32,6 +32,7 @@ from hetmarl.config import Config
 from hetmarl.envs import TeamEnv
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import EVAL_SEED, load_run, policy_for
+from hetmarl.ppo import distributions as D
 
 EPS = 1e-8  # keeps an all-zero field (symmetric) at asymmetry 0 instead of 0/0
 
@@ -110,7 +111,7 @@ def team_field(model: torch.nn.Module, env: TeamEnv, axis: torch.Tensor) -> np.n
     obs[..., 0, vx], obs[..., 1, vx] = v1, v2
     with torch.no_grad():
         mean, _, _ = model(obs)
-    return mean[..., 0].cpu().numpy()
+    return D.executed(model, mean)[..., 0].cpu().numpy()
 
 
 def rollout(run: _Run, noise: float, seed: int) -> Trace:
@@ -126,7 +127,7 @@ def rollout(run: _Run, noise: float, seed: int) -> Trace:
             true.append(obs[0, :, vx].tolist())
             seen.append(observed[0, :, vx].tolist())
             mean, _, _ = run.model(observed)
-            obs, reward, terminated, _, _ = env.step(mean)
+            obs, reward, terminated, _, _ = env.step(D.executed(run.model, mean))
             total += float(reward.mean())
             if bool(terminated[0]):
                 break

@@ -31,6 +31,7 @@ from hetmarl.envs import TeamEnv
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import EVAL_SEED, policy_for
 from hetmarl.models import ActorCritic
+from hetmarl.ppo.distributions import executed
 from hetmarl.rundir import RunDir
 from hetmarl.threads import torch_threads
 
@@ -201,7 +202,7 @@ def self_check(model: ActorCritic, env: TeamEnv, files: dict, manifest: dict) ->
     """The exported team must act as the trained model does on an observation of its scenario."""
     obs = env.reset()[0]
     with torch.no_grad():
-        mean = model(obs.unsqueeze(0))[0][0] * env.u_range
+        mean = executed(model, model(obs.unsqueeze(0))[0])[0] * env.u_range
     robots = [Robot(files[a["message_file"]], files[a["policy_file"]]) for a in manifest["agents"]]
     actions = team_step(robots, obs.numpy(), manifest)
     for i, action in enumerate(actions):

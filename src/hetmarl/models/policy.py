@@ -12,6 +12,9 @@
 ``dico`` (models/dico.py) adds to a gppo network per-agent networks of the same architecture whose
 mean deviations are scaled so that the team's SND equals ``model.snd_target``.
 
+The policy is a Gaussian over actions before a tanh squash (``model.distribution``,
+``ActorCritic.executed``): ``mean`` and ``log_std`` are that Gaussian's.
+
 Every network sees an observation without its absolute position ``obs[pos_slice]`` (that enters
 through the relative edge features), so the team's output is invariant to translations, unless
 the environment appends a copy of the position to the node features (``env.pos_node_feature``,
@@ -28,12 +31,15 @@ import torch
 from torch import nn
 
 from hetmarl.config import ModelConfig, check_choice
+from hetmarl.errors import HetmarlError
 from hetmarl.models.dico import ESTIMATE_OBSERVATIONS, Deviations
 from hetmarl.models.diversity import SND_BASES
 from hetmarl.models.gnn import AGGREGATIONS, NEIGHBOURS, MessagePassing
 from hetmarl.models.layers import ACTIVATIONS, AgentLinear, AgentMLP
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0
+DISTRIBUTIONS = ("tanh_normal", "squashed_mean")
+"""``model.distribution``: where the tanh that bounds an action sits (see ``ActorCritic.executed``)."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +69,12 @@ def check_model_config(cfg: ModelConfig) -> None:
     check_choice("model.aggregation", cfg.aggregation, AGGREGATIONS)
     check_choice("model.neighbours", cfg.neighbours, NEIGHBOURS)
     check_choice("model.snd_on", cfg.snd_on, SND_BASES)
+    check_choice("model.distribution", cfg.distribution, DISTRIBUTIONS)
+    if cfg.snd_on == "executed" and cfg.distribution != "squashed_mean":
+        raise HetmarlError(
+            "model.snd_on=executed measures the clamped Gaussians of model.distribution=squashed_mean; "
+            f"with {cfg.distribution} use policy or world, or set model.distribution=squashed_mean"
+        )
 
 
 class ActorCritic(nn.Module):
@@ -86,6 +98,7 @@ class ActorCritic(nn.Module):
         reach the world, for dico's ``model.snd_on``; None: all of them."""
         super().__init__()
         self.family = MODELS[cfg.name]
+        self.mean_is_squashed = cfg.distribution == "squashed_mean"
         self.n_agents, self.obs_dim, self.act_dim = n_agents, obs_dim, act_dim
         self.pos_slice, self.vel_slice = pos_slice, vel_slice
         groups = 1 if self.family.shared or self.family.deviations else n_agents
@@ -111,7 +124,8 @@ class ActorCritic(nn.Module):
     def forward(self, obs: torch.Tensor):
         nodes, hidden, mean, log_std = self.shared_policy(obs)
         if self.deviations is not None:
-            # After the squash, so the SND in action units is exactly r |Delta_i - Delta_j| (dico.py).
+            # Onto the Gaussian's mean (after the tanh in squashed_mean), so the SND of the policy's
+            # Gaussians is exactly r |Delta_i - Delta_j| (dico.py).
             mean = mean + self.deviations.scale() * self.deviations(nodes, obs[..., self.pos_slice], obs[..., self.vel_slice])
         if self.family.central_critic:
             value = self.critic(obs.flatten(-2).unsqueeze(-2)).squeeze(-2)
@@ -129,11 +143,20 @@ class ActorCritic(nn.Module):
         if self.gnn is not None:
             hidden = self.gnn(hidden, obs[..., self.pos_slice], obs[..., self.vel_slice])
         out = self.policy_head(hidden)
-        # The mean is squashed into the action range: an unbounded mean drifts past the clamp the
-        # environment applies, where exploration noise no longer changes the executed action and
-        # learning stalls (seen on give_way: an agent pinned against the recess wall).
-        mean = torch.tanh(out[..., : self.act_dim])
+        mean = torch.tanh(out[..., : self.act_dim]) if self.mean_is_squashed else out[..., : self.act_dim]
         return nodes, hidden, mean, out[..., self.act_dim :].clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+    def executed(self, action: torch.Tensor) -> torch.Tensor:
+        """A policy action (a sample of the Gaussian, or its mean) as the environment executes it,
+        in [-1, 1] of each agent's range.
+
+        ``tanh_normal``: the Gaussian is over pre-squash actions u and the environment executes
+        tanh(u). The squash is a fixed bijection, so the log-probability ratio and the KL of u are
+        those of the executed actions, and the mean's gradient never passes through a saturating
+        tanh. ``squashed_mean``: the mean is already squashed and the environment clamps each
+        sample; where the mean sits at its bound its gradient vanishes (tanh' near 0).
+        """
+        return action if self.mean_is_squashed else torch.tanh(action)
 
     def track_diversity(self, obs: torch.Tensor) -> None:
         """dico: soft-update the running SND estimate of the deviations from up to 512 team

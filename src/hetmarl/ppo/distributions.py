@@ -1,4 +1,5 @@
-"""Diagonal Gaussian helpers (summed over action dimensions, one value per agent)."""
+"""Diagonal Gaussian helpers (summed over action dimensions, one value per agent), and how a
+policy's actions reach the environment (``executed``)."""
 
 from __future__ import annotations
 
@@ -28,3 +29,14 @@ def kl_divergence(mean_p, log_std_p, mean_q, log_std_q) -> torch.Tensor:
 def sample(mean: torch.Tensor, log_std: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
     noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
     return mean + torch.exp(log_std) * noise
+
+
+def executed(policy: torch.nn.Module, action: torch.Tensor) -> torch.Tensor:
+    """``action`` (a sample or the mean of ``policy``'s Gaussian) as the environment takes it.
+
+    A policy whose Gaussian is over pre-squash actions (``ActorCritic`` with
+    ``model.distribution=tanh_normal``: ``mean_is_squashed`` false) is executed as the tanh of
+    its sample; any other policy (a squashed mean, a scripted controller) acts in [-1, 1]
+    already, and the environment clamps it.
+    """
+    return action if getattr(policy, "mean_is_squashed", True) else torch.tanh(action)

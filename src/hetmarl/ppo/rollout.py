@@ -179,7 +179,7 @@ def collect_rollout(
         if not torch.isfinite(mean).all():  # VMAS would fail on a NaN action with a bare assert
             raise NonFiniteError("training produced a non-finite policy output")
         action = mean if deterministic else D.sample(mean, log_std, generator)
-        next_obs, reward, terminated, success, extras = env.step(action)
+        next_obs, reward, terminated, success, extras = env.step(D.executed(model, action))
         for key, x in zip(buf, (obs, action, D.log_prob(action, mean, log_std), mean, log_std, value, reward, terminated)):
             buf[key].append(x)
         c.add_step(reward, success, extras)

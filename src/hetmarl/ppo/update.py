@@ -91,9 +91,11 @@ def ppo_loss(
     entropy = D.entropy(log_std).mean()
     loss = policy_loss + kl_term + cfg.vf_coeff * value_loss - cfg.entropy_coeff * entropy
     if cfg.mean_penalty > 0:
-        # atanh undoes the model's squashing, so the penalty's gradient does not vanish where the
-        # mean sits at its bound (clamped just short of +-1, where atanh is infinite).
-        pre_squash = torch.atanh(mean.clamp(-1 + 1e-6, 1 - 1e-6))
+        # On the pre-squash mean: a tanh_normal policy's own, or a squashed one undone by atanh
+        # (clamped just short of +-1, where atanh is infinite), so that the penalty's gradient does
+        # not vanish where the mean sits at its bound.
+        squashed = getattr(model, "mean_is_squashed", True)
+        pre_squash = torch.atanh(mean.clamp(-1 + 1e-6, 1 - 1e-6)) if squashed else mean
         loss = loss + cfg.mean_penalty * pre_squash.pow(2).mean()
     with torch.no_grad():
         clip_frac = ((ratio - 1).abs() > cfg.clip).float().mean()

@@ -138,7 +138,7 @@ def staggered_start(env: TeamEnv, model: torch.nn.Module, steps: int, rollouts: 
         if t == warmup:
             break
         mean, log_std, _ = model(c.obs)
-        c.obs, reward, terminated, success, extras = env.step(D.sample(mean, log_std, generator))
+        c.obs, reward, terminated, success, extras = env.step(D.executed(model, D.sample(mean, log_std, generator)))
         c.add_step(reward, success, extras)
         if terminated.any():
             c.restart(env, terminated.nonzero().flatten().tolist(), whole=False)
