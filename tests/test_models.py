@@ -218,3 +218,27 @@ def test_a_position_copy_in_the_node_features_breaks_translation_invariance(name
     shifted[..., POS] += torch.tensor([3.0, -7.5])
     shifted[..., OBS:] += torch.tensor([3.0, -7.5])
     assert not torch.allclose(model(obs)[0], model(shifted)[0], atol=1e-4)
+
+
+@pytest.mark.parametrize("name", list(MODELS))
+def test_the_value_scale_changes_the_targets_units_and_keeps_every_value(name):
+    model = make(name)
+    obs = random_obs(32)
+    before = model(obs)[2]
+    returns = 500 + 300 * torch.randn(1000, A, generator=torch.Generator().manual_seed(2))
+    model.fit_value_scale(returns)
+    torch.testing.assert_close(model(obs)[2], before, rtol=0, atol=1e-3)  # PopArt: outputs preserved
+    assert float(model.value_unit) == pytest.approx(returns.std().item(), rel=1e-5)
+    assert float(model.value_scale.mean) == pytest.approx(returns.mean().item(), rel=1e-5)
+    model.fit_value_scale(returns / 100)  # the units move again; still no value changes
+    torch.testing.assert_close(model(obs)[2], before, rtol=0, atol=1e-3)
+    assert float(model.value_unit) == pytest.approx(returns.std().item() / 100, rel=1e-5)
+
+
+def test_without_value_norm_the_model_keeps_no_value_scale():
+    model = make("gppo", value_norm=False)
+    assert model.value_scale is None and model.value_unit == 1.0
+    assert not any("value_scale" in key for key in model.state_dict())  # older checkpoints load
+    before = model(random_obs(4))[2]
+    model.fit_value_scale(torch.full((10, A), 1000.0))
+    torch.testing.assert_close(model(random_obs(4))[2], before)

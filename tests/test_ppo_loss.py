@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import pytest
 import torch
 
 from hetmarl.config import PPOConfig
@@ -44,3 +45,20 @@ def test_on_a_tanh_normal_policy_the_mean_penalty_is_on_the_mean_itself():
     on, _ = ppo_loss(model, batch(), dataclasses.replace(PPOConfig(), mean_penalty=0.01), kl_coeff=0.0)
     pre = torch.tanh(torch.tensor(4.0))
     torch.testing.assert_close(on - off, 0.01 * pre**2, rtol=1e-4, atol=1e-6)
+
+
+def test_with_value_norm_the_value_loss_is_the_same_on_any_reward_scale():
+    from hetmarl.config import ModelConfig
+    from hetmarl.models import ActorCritic
+
+    def value_loss(value_norm: bool, scale: float) -> float:
+        torch.manual_seed(0)
+        cfg = dataclasses.replace(ModelConfig(name="gppo", hidden=16), value_norm=value_norm)
+        model = ActorCritic(cfg, 2, 3, 1, slice(0, 2), slice(0, 2), None)
+        returns = scale * torch.randn(16, 2, generator=torch.Generator().manual_seed(1))
+        model.fit_value_scale(returns)
+        b = dataclasses.replace(batch(), returns=returns)
+        return ppo_loss(model, b, PPOConfig(), kl_coeff=0.0)[1]["value_loss"].item()
+
+    assert value_loss(True, 1000.0) == pytest.approx(value_loss(True, 1.0), rel=1e-4)
+    assert value_loss(False, 1000.0) > 1e5 * value_loss(False, 1.0)  # raw returns: the loss grows as scale²

@@ -171,3 +171,17 @@ def test_a_config_yaml_written_before_model_distribution_reads_as_squashed_mean(
     del data["model"]["distribution"]  # a run written before the key: it trained the squashed mean
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
     assert read_config(tmp_path / "config.yaml").model.distribution == "squashed_mean"
+
+
+def test_a_config_yaml_written_before_value_norm_reads_as_trained_without_it(tmp_path):
+    import yaml
+
+    from hetmarl.rundir import read_config
+
+    data = tiny_config("het_mass", "gppo").to_dict()
+    assert data["model"]["value_norm"] is True  # what a new run records
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    assert read_config(tmp_path / "config.yaml").model.value_norm is True
+    del data["model"]["value_norm"]
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    assert read_config(tmp_path / "config.yaml").model.value_norm is False

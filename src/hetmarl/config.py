@@ -87,12 +87,17 @@ class ModelConfig:
     max_neighbours: int = 8
     """The sparse form's K: at most this many messages per receiver, from its nearest in range."""
     init_std: float = 1.0
-    """Initial action std, in units of each agent's action range (1.0 explores all of it)."""
+    """Initial std of the policy's Gaussian, in units of each agent's action range (before the
+    squash with tanh_normal; 1.0 explores all of the range)."""
     distribution: str = "tanh_normal"
     """The policy's action distribution: ``tanh_normal``, a Gaussian over pre-squash actions
     whose sample the environment executes as its tanh (BenchMARL's); or ``squashed_mean``, a
     Gaussian around the tanh of the mean, clamped to the action range. A run whose config.yaml
     predates the key trained with ``squashed_mean``."""
+    value_norm: bool = True
+    """The critic predicts returns standardised by the latest batch's mean and std (PopArt), so
+    that its loss, and its share of the gradient through the layers it shares with the policy,
+    does not grow with the reward scale. A run whose config.yaml predates the key trained without it."""
     snd_target: float = -1.0
     """``dico`` only: the team's SND (mean pairwise W2 distance of the agents' action
     distributions) that DiCo holds, in normalised action units (those of ``hetero/snd``). 0: a

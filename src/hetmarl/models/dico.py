@@ -10,17 +10,15 @@ Because sigma is shared and mu_h cancels in every pair, ``W2(pi_i, pi_j) = r |De
 the team's SND is r times the SND of the Delta networks, and equals the target while ``SND_hat``
 is that SND. Targets: 0 gives r = 0 (a homogeneous team), a negative one r = 1 (unconstrained).
 
-Where the deviation is added: after the shared mean's tanh. Added inside it,
-``tanh(pre_h + r Delta_i)`` shrinks every difference by tanh' near the shared mean, so the team's
-SND would fall short of the target wherever that mean approaches its bounds, by a factor that
-changes as the policy learns. Measured on a het_mass team trained for 8 fast-preset iterations
-(tau 0.1, target 0.3): SND 0.313; the same r Delta_i added inside the tanh gives 0.199. After the
-tanh the identity above is exact in the policy's action units (those of
-``hetmarl.models.diversity.snd``). The sum is not clamped either, for the same reason (a clamp
-shrinks the distance where it binds, and stops its gradient there): the environment clamps the
-executed action, as it clamps every sampled one. The shared part cannot leave [-1, 1], but the
-deviations share a common part that SND does not see (it cancels in every pair), so the mean can
-(15 % of that team's means did).
+Where the deviation is added: to the shared Gaussian's mean, so the identity above is exact in
+the units SND is measured in (those of ``hetmarl.models.diversity.snd``). With the default
+``model.distribution=tanh_normal`` that mean is before the tanh which bounds the executed
+action, as in the authors' DiCo (a TanhNormal in BenchMARL). With ``squashed_mean`` it is after
+the shared mean's tanh: added inside it, ``tanh(pre_h + r Delta_i)`` would shrink every
+difference by tanh' near the shared mean, and the team's SND would fall short of the target
+wherever that mean approaches its bounds. The sum is not clamped either (a clamp shrinks the
+distance where it binds, and stops its gradient there): the environment clamps the executed
+action, as it clamps every sampled one.
 
 The estimate ``SND_hat`` is a buffer, so checkpoints carry it. The trainer starts it from the SND
 measured on its first reset's observations, before the first rollout acts on it; after every

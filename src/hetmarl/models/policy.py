@@ -36,6 +36,7 @@ from hetmarl.models.dico import ESTIMATE_OBSERVATIONS, Deviations
 from hetmarl.models.diversity import SND_BASES
 from hetmarl.models.gnn import AGGREGATIONS, NEIGHBOURS, MessagePassing
 from hetmarl.models.layers import ACTIVATIONS, AgentLinear, AgentMLP
+from hetmarl.models.value_scale import ValueScale
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0
 DISTRIBUTIONS = ("tanh_normal", "squashed_mean")
@@ -120,6 +121,7 @@ class ActorCritic(nn.Module):
         else:
             self.value_head = AgentMLP(groups, n_agents, h, h, 1, cfg.head_layers + 1, act, activate_last=False, last_gain=1.0)
         self.deviations = Deviations(cfg, n_agents, len(keep), act_dim, comm_range, world_actions) if self.family.deviations else None
+        self.value_scale = ValueScale() if cfg.value_norm else None
 
     def forward(self, obs: torch.Tensor):
         nodes, hidden, mean, log_std = self.shared_policy(obs)
@@ -131,7 +133,21 @@ class ActorCritic(nn.Module):
             value = self.critic(obs.flatten(-2).unsqueeze(-2)).squeeze(-2)
         else:
             value = self.value_head(hidden).squeeze(-1)
+        if self.value_scale is not None:
+            value = self.value_scale(value)
         return mean, log_std, value
+
+    @property
+    def value_unit(self) -> torch.Tensor | float:
+        """The unit of the critic's loss: the returns' standard deviation (``model.value_norm``), else 1."""
+        return 1.0 if self.value_scale is None else self.value_scale.std
+
+    def fit_value_scale(self, returns: torch.Tensor) -> None:
+        """Standardise the critic's targets by ``returns`` (one batch's) from now on; a no-op
+        without ``model.value_norm``."""
+        if self.value_scale is not None:
+            head = self.critic if self.family.central_critic else self.value_head
+            self.value_scale.fit(returns, cast(AgentLinear, head[-1]))
 
     def shared_policy(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(node features, hidden, mean, log-std) of the policy before dico's deviations."""

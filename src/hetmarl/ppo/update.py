@@ -73,6 +73,8 @@ def ppo_loss(
     per agent, when the KL term is ``sum_k coeff_k KL_k / A`` (agent k's KL weighs on its own).
     ``autocast``: run the model's forward pass in that lower precision (bf16); the loss is
     computed from its outputs in float32, and parameters, gradients and Adam's state stay float32.
+    The value loss is in units of ``model.value_unit`` where the model has one (the returns' std
+    of ``ActorCritic`` with ``model.value_norm``), of returns otherwise.
 
     ``stats["kl_agents"]`` is ``[A]``, each agent's mean KL (for per-agent coefficients)."""
     with torch.autocast(mb.obs.device.type, dtype=autocast or torch.bfloat16, enabled=autocast is not None):
@@ -87,7 +89,7 @@ def ppo_loss(
     kl_agents = kl_each.flatten(0, -2).mean(0)
     # A team coefficient multiplies the mean KL over agents and samples; per-agent ones each agent's mean.
     kl_term = (kl_coeff * kl_agents).mean() if isinstance(kl_coeff, torch.Tensor) else kl_coeff * kl
-    value_loss = (value - mb.returns).pow(2).mean()
+    value_loss = ((value - mb.returns) / getattr(model, "value_unit", 1.0)).pow(2).mean()
     entropy = D.entropy(log_std).mean()
     loss = policy_loss + kl_term + cfg.vf_coeff * value_loss - cfg.entropy_coeff * entropy
     if cfg.mean_penalty > 0:

@@ -7,7 +7,8 @@ An iteration, in the order it runs:
   2. let callbacks (curricula) adjust the scenario
   3. collect the batch with the current policy (``collector.Collector``; by default one whole
      episode in every environment) and, every ``train.snd_every`` iterations, measure its SND
-  4. per-agent GAE, then ``ppo.epochs`` passes of minibatch PPO; adapt the KL coefficients
+  4. per-agent GAE; standardise the critic's targets by the batch's returns; then ``ppo.epochs``
+     passes of minibatch PPO; adapt the KL coefficients
   5. return the iteration's metrics (``run.train`` logs them and writes checkpoints)
 """
 
@@ -138,6 +139,7 @@ class Trainer:
         # Big minibatch matmuls use every core well; the simulator's small ops do not.
         with torch_threads(self.update_threads):
             batch = make_batch(rollout, cfg.ppo)
+            self.model.fit_value_scale(batch.returns)
             track = self.model.track_diversity  # dico's SND estimate follows every gradient step
             self.kl_coeff, stats = update(self.model, self.optimizer, batch, cfg.ppo, self.kl_coeff, self.shuffler, track, self.loss_fn)
         t2 = time.perf_counter()
