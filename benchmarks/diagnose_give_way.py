@@ -8,8 +8,8 @@ position (y > 0.2 is inside the recess above the corridor), the policy's action 
 commanded speed in m/s, and the fraction of steps whose command falls inside the velocity
 controller's dead zone (give_way zeroes commands with norm < ``min_input_norm``, 0.08 m/s), in
 the whole episode and in the steps after the other robot reached its goal, and the fraction of
-steps whose (tanh-squashed) action mean is saturated (|mean| > 0.95 in some component, where
-the squashing's gradient all but vanishes). A robot parked in
+steps whose mean action (as executed) is saturated (|mean| > 0.95 in some component; with a
+squashed_mean policy the squashing's gradient all but vanishes there). A robot parked in
 the recess whose commands sit in the dead zone gets no reward signal from exploring, which is
 one of the explanations of the plateau at a per-agent return of about 6.2 tested in
 docs/give_way_plateau.md.
@@ -44,13 +44,13 @@ def diagnose(run_dir: str, checkpoint: str = "last", envs: int = 60) -> dict:
     speeds, in_dead, stds, saturated, ret = [], [], [], [], torch.zeros(envs, env.n_agents)
     for t in range(cfg.env.max_steps):
         mean, log_std, _ = model(obs)
-        action = D.sample(mean, log_std, generator)
+        action = D.executed(model, D.sample(mean, log_std, generator))
         command = action.clamp(-1, 1) * v_range  # what the controller receives, m/s
         norm = torch.linalg.vector_norm(command, dim=-1)
         speeds.append(norm)
         in_dead.append(norm < dead)
-        stds.append(log_std.exp().mean(-1) * v_range)
-        saturated.append(mean.abs().amax(-1) > 0.95)  # tanh mean at its bound: its gradient vanishes
+        stds.append(log_std.exp().mean(-1) * v_range)  # (before the squash, for a tanh_normal policy)
+        saturated.append(D.executed(model, mean).abs().amax(-1) > 0.95)  # the mean action at its bound
         obs, reward, _, _, _ = env.step(action)
         ret += reward
         for i, a in enumerate(agents):

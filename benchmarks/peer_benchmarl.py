@@ -150,7 +150,12 @@ def evaluate(experiment, spec: dict, path: Path) -> None:
         env = make_task(quiet).get_env_fun(spec["eval_envs"], True, 10_000 + r, "cpu")()
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             td = env.rollout(spec["max_steps"], policy=experiment.policy, auto_reset=True, break_when_any_done=False)
-        returns.append(td.get(("next", group, "reward")).squeeze(-1).sum(1).mean(-1))  # [E]
+        # Each environment's reward up to its first termination, as hetmarl counts an episode: the
+        # rollout goes on stepping an environment that is done (nothing resets it).
+        done = td.get(("next", "done")).reshape(*td.batch_size)  # [E, T]
+        alive = torch.cat([torch.ones_like(done[:, :1]), ~done[:, :-1]], dim=1).cumprod(dim=1)
+        reward = td.get(("next", group, "reward")).squeeze(-1)  # [E, T, A]
+        returns.append((reward * alive.unsqueeze(-1)).sum(1).mean(-1))  # [E]
         key = ("next", group, "info", "hetmarl_success")
         if key in td.keys(include_nested=True, leaves_only=True):
             successes.append((td.get(key).reshape(*td.batch_size, -1)[..., 0] > 0.5).any(1))

@@ -132,7 +132,8 @@ def test_field_is_the_mean_action_at_equal_positions(runs):
     obs = torch.tensor([[[0.7, -0.2, 0.4, 0.0], [0.7, -0.2, -0.2, 0.0]]])  # equal positions, v1 = 0.4, v2 = -0.2
     with torch.no_grad():
         mean, _, _ = model(obs)
-    assert res.field[4, 1].tolist() == pytest.approx(mean[0, :, 0].tolist(), abs=1e-6)
+    executed = torch.tanh(mean)  # a tanh_normal policy's deterministic action, as the robots execute it
+    assert res.field[4, 1].tolist() == pytest.approx(executed[0, :, 0].tolist(), abs=1e-6)
 
 
 def test_rollouts_start_at_rest_and_noise_only_changes_what_is_seen(runs):

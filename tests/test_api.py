@@ -58,5 +58,6 @@ def test_a_policy_acts_on_vmas_observations_as_on_team_observations(tmp_path):
         torch.testing.assert_close(got, want, rtol=0, atol=0)
     sampled = policy.act(team_obs, deterministic=False, generator=torch.Generator().manual_seed(0))
     assert not torch.equal(sampled, team_actions)
+    assert float(sampled.abs().max()) <= 1.0  # as executed: the tanh of a tanh_normal policy's sample
     summary = hetmarl.evaluate_policy(policy, episodes=3)
     assert summary.episodes == 3 and summary.reward_mean == hetmarl.evaluate_policy(result.run_dir, episodes=3).reward_mean

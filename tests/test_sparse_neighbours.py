@@ -94,7 +94,7 @@ def test_a_robots_cut_of_a_sparse_model_acts_as_the_team_given_its_k_nearest_in_
     obs = spread_obs(lead=1, seed=3)[0]
     obs[:, POS] *= 0.4  # crowd them: some receivers have more than K agents in range
     assert neighbourhood(obs[:, POS], RANGE).sum(-1).max() > K
-    team = sparse(obs)[0]
+    team = torch.tanh(sparse(obs)[0])  # the team's mean actions as executed (tanh_normal)
     messages = torch.stack([RobotMessage(sparse, i)(obs[i]) for i in range(A)])
     for i in range(A):
         dist = (obs[:, POS] - obs[i, POS]).norm(dim=-1)

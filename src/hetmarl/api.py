@@ -60,12 +60,12 @@ class Policy:
     def act(
         self, obs: torch.Tensor | Sequence[torch.Tensor], deterministic: bool = True, generator: torch.Generator | None = None
     ) -> torch.Tensor | list[torch.Tensor]:
-        """The team's actions for a batch of observations: the policy's mean, or (``deterministic``
-        False) a sample drawn with ``generator``."""
+        """The team's actions for a batch of observations, in [-1, 1] as the environment executes
+        them: the policy's mean, or (``deterministic`` False) a sample drawn with ``generator``."""
         team_obs = obs if isinstance(obs, torch.Tensor) else self.layout.team_observation(list(obs))
         module = self.module.to(team_obs.device)
         mean, log_std, _ = module(team_obs)
-        action = mean if deterministic else D.sample(mean, log_std, generator)
+        action = D.executed(module, mean if deterministic else D.sample(mean, log_std, generator))
         return action if isinstance(obs, torch.Tensor) else self.layout.simulator_actions(action)
 
 

@@ -35,6 +35,7 @@ from hetmarl.analysis.snd import pairwise_distances, w2_diag_gaussian
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import EVAL_SEED, load_run, policy_for, seeded_rounds
 from hetmarl.models.diversity import snd_of
+from hetmarl.ppo import distributions as D
 from hetmarl.threads import torch_threads
 
 MAX_FLIP_AGENTS = 4
@@ -252,7 +253,7 @@ def _episodes_with_swap(env, swap: RoleSwap, steps: int, swap_step: int | None) 
 
     def act(obs: torch.Tensor, t: int) -> torch.Tensor:
         swap.active = swap_step is not None and t >= swap_step
-        return swap(obs)[0]
+        return D.executed(swap.model, swap(obs)[0])
 
     return play_episodes(env, steps, act)
 
@@ -278,7 +279,7 @@ def _noisy_episodes(env, model: nn.Module, steps: int, noise: float, round_seed:
         acted = model(seen)
         if env.n_agents <= MAX_FLIP_AGENTS:
             flips.append(flipped(acted, model(obs)))
-        return acted[0]
+        return D.executed(model, acted[0])
 
     played = play_episodes(env, steps, act)
     counted = torch.stack(flips)[played.alive] if flips else torch.zeros(0, dtype=torch.bool)

@@ -1,7 +1,8 @@
 """The team policy of a 2-agent run as a vector field over both agents' velocities (paper Fig. 3).
 
-The field is ``f(v1, v2) = [f1, f2]``: the x-component of each agent's mean action (normalised
-units, [-1, 1]; the env multiplies by ``u_range``) when agent 1 observes x-velocity ``v1`` and
+The field is ``f(v1, v2) = [f1, f2]``: the x-component of each agent's mean action as executed
+(normalised units, [-1, 1]: the tanh of a tanh_normal policy's mean; the env multiplies by
+``u_range``) when agent 1 observes x-velocity ``v1`` and
 agent 2 observes ``v2``. Every other observation feature is held at 0: both agents at the same
 position (so the relative-position edge features are 0; the models never see absolute
 positions, so *which* common position does not matter) and y-velocity 0 (het_mass zeroes the

@@ -32,6 +32,8 @@ COMPARED = (
     "env.pos_node_feature",
     "model.hidden",
     "model.activation",
+    "model.distribution",
+    "model.value_norm",
     "ppo.batch_size",
     "ppo.minibatch_size",
     "ppo.epochs",
