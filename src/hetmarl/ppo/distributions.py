@@ -34,9 +34,9 @@ def sample(mean: torch.Tensor, log_std: torch.Tensor, generator: torch.Generator
 def executed(policy: torch.nn.Module, action: torch.Tensor) -> torch.Tensor:
     """``action`` (a sample or the mean of ``policy``'s Gaussian) as the environment takes it.
 
-    A policy whose Gaussian is over pre-squash actions (``ActorCritic`` with
-    ``model.distribution=tanh_normal``: ``mean_is_squashed`` false) is executed as the tanh of
-    its sample; any other policy (a squashed mean, a scripted controller) acts in [-1, 1]
+    A policy that defines ``executed`` maps its own actions (``ActorCritic``: the tanh of a
+    tanh_normal sample); any other (a scripted controller, a squashed mean) acts in [-1, 1]
     already, and the environment clamps it.
     """
-    return action if getattr(policy, "mean_is_squashed", True) else torch.tanh(action)
+    execute = getattr(policy, "executed", None)
+    return action if execute is None else execute(action)
