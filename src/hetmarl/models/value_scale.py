@@ -42,7 +42,8 @@ class ValueScale(nn.Module):
     def fit(self, returns: torch.Tensor, last: AgentLinear) -> None:
         """Take the statistics of ``returns`` (every agent's, one batch), and rescale ``last``,
         the value head's last layer, so that its outputs as returns are unchanged."""
-        mean, std = returns.float().mean(), returns.float().std().clamp(min=MIN_STD)
+        returns = returns.float()
+        mean, std = returns.mean(), returns.std().clamp(min=MIN_STD)
         last.weight.mul_(self.std / std)
         last.bias.mul_(self.std).add_(self.mean - mean).div_(std)
         self.mean.copy_(mean)
