@@ -5,12 +5,14 @@ in hetmarl's; ``vs_peer.py`` builds that environment and writes the spec. It tra
 IPPO with its GNN model (a ``GraphConv`` layer over the full team graph, then an MLP), with or
 without parameter sharing, and writes one CSV row per iteration:
 
-    iteration, frames, reward_mean, success, wall_s, collect_s
+    iteration, frames, reward_mean, success, entropy, wall_s, collect_s
 
 ``reward_mean`` is the mean undiscounted return per agent of the episodes that ended in the
 iteration's batch, the quantity hetmarl logs as ``rollout/reward_mean``; ``success`` is the
 fraction of those episodes in which hetmarl's success signal held at some step (empty where the
-scenario has none).
+scenario has none); ``entropy`` is that of the policy's Gaussian before the tanh, summed over
+action dimensions and averaged over the batch's agents and steps, as hetmarl logs
+``train/entropy`` (empty where the batch holds no scale).
 
 The scenario is built exactly as hetmarl builds it (VMAS's own, or hetmarl's subclass named by
 the registry, imported from ``src``), with two additions that only report: the success signal is
@@ -24,6 +26,7 @@ import argparse
 import csv
 import importlib
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -106,7 +109,7 @@ class Recorder(Callback):
 
     def on_setup(self):
         with self.path.open("w", newline="") as f:
-            csv.writer(f).writerow(["iteration", "frames", "reward_mean", "success", "wall_s", "collect_s"])
+            csv.writer(f).writerow(["iteration", "frames", "reward_mean", "success", "entropy", "wall_s", "collect_s"])
 
     def on_batch_collected(self, batch):
         now = time.perf_counter()
@@ -128,7 +131,11 @@ class Recorder(Callback):
                 ever[done[:, t]] = False
             ended = torch.cat(finished)
             success = f"{float(ended.float().mean()):.4f}" if len(ended) else ""
-        self.row = [self.iteration, self.frames, f"{reward:.6g}", success, now - self.collect_started]
+        entropy = ""
+        if (group, "scale") in batch.keys(include_nested=True, leaves_only=True):
+            log_scale = batch.get((group, "scale")).log()  # [E, T, A, act_dim]
+            entropy = f"{float((log_scale + 0.5 + 0.5 * math.log(2 * math.pi)).sum(-1).mean()):.4f}"
+        self.row = [self.iteration, self.frames, f"{reward:.6g}", success, entropy, now - self.collect_started]
 
     def on_train_end(self, training_td, group):
         now = time.perf_counter()

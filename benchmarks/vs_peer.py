@@ -11,14 +11,15 @@ sharing (``share_policy_params=False``, ``share_param_critic=False``: BenchMARL'
 HetGPPO), ``gppo`` with BenchMARL with sharing.
 
 What each side keeps of its own is what is being compared: hetmarl its model (encoder, GNN with
-edge features, decoders), its Gaussian with a squashed mean, its KL penalty and advantage
-standardisation; BenchMARL its TanhNormal with a biased-softplus scale, separate actor and
-critic optimisers, no advantage standardisation, and a GraphConv GNN whose node features are the
-whole observation.
+edge features, decoders), its TanhNormal with a clamped log-std, its KL penalty, advantage
+standardisation and value normalisation; BenchMARL its TanhNormal with a biased-softplus scale,
+no advantage standardisation, and a GraphConv GNN whose node features are the whole observation.
+Both train a critic that is a network of its own, clipped apart from the policy.
 
 It prints, per frame budget, the mean return per agent (and success where the scenario has one)
 of both, averaged over the seeds; the wall time per iteration of both; hetmarl's wall time to the
-peer's final return; it writes ``summary.md``, ``curves.csv``, ``curves.png`` and ``settings.json`` to ``--out``.
+peer's final return; it writes ``summary.md``, ``curves.csv`` (with each side's policy entropy
+per iteration, that of the Gaussian before the tanh), ``curves.png`` and ``settings.json`` to ``--out``.
 
 The peer lives in its own virtual environment, ``.peer/`` in the repository, built on first use
 with the pinned versions below; it is never one of hetmarl's dependencies.
@@ -80,6 +81,8 @@ class Curve:
     reward: list[float]
     success: list[float]
     wall_s: list[float]
+    entropy: list[float]
+    """The policy's Gaussian before the tanh (NaN where a peer's CSV predates the column)."""
 
     @property
     def elapsed(self) -> list[float]:
@@ -102,6 +105,7 @@ def read_hetmarl(run: Path) -> Curve:
         reward=[number(r["rollout/reward_mean"]) for r in rows],
         success=[number(r["rollout/success"]) for r in rows],
         wall_s=[float(r["time/collect_s"]) + float(r["time/update_s"]) for r in rows],
+        entropy=[number(r["train/entropy"]) for r in rows],
     )
 
 
@@ -113,6 +117,7 @@ def read_peer(path: Path) -> Curve:
         reward=[number(r["reward_mean"]) for r in rows],
         success=[number(r["success"]) for r in rows],
         wall_s=[float(r["wall_s"]) for r in rows],
+        entropy=[number(r.get("entropy", "")) for r in rows],
     )
 
 
@@ -319,11 +324,11 @@ def summarise(args, pairs: dict[int, tuple[Curve, Curve]], out: Path) -> str:
     (out / "summary.md").write_text(text)
     with (out / "curves.csv").open("w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["side", "seed", "iteration", "frames", "reward_mean", "success", "elapsed_s"])
+        w.writerow(["side", "seed", "iteration", "frames", "reward_mean", "success", "entropy", "elapsed_s"])
         for s in seeds:
             for side, c in zip(("hetmarl", "peer"), pairs[s]):
                 for i in range(len(c.reward)):
-                    w.writerow([side, s, i + 1, c.frames[i], c.reward[i], c.success[i], f"{c.elapsed[i]:.2f}"])
+                    w.writerow([side, s, i + 1, c.frames[i], c.reward[i], c.success[i], c.entropy[i], f"{c.elapsed[i]:.2f}"])
     plot(args, pairs, out)
     return text
 

@@ -21,12 +21,12 @@ LOUD = 2  # the agent whose loss is scaled
 CFG = PPOConfig(minibatch_size=16, epochs=2, lr=1e-2, max_grad_norm=0.2)
 
 
-def model_and_batch(name: str, loud: float = 1.0, stale: float = 0.0, comm_range: float | None = 0.0):
+def model_and_batch(name: str, loud: float = 1.0, stale: float = 0.0, comm_range: float | None = 0.0, critic: str = "separate"):
     """A fresh model (same seed every time) and a batch of its own samples. Agent LOUD's
     advantages are multiplied by ``loud`` and its recorded means shifted by ``stale`` (as if an
     older policy had acted: a large KL). comm_range 0: no agent hears another."""
     torch.manual_seed(0)
-    model = ActorCritic(ModelConfig(name=name, hidden=16), A, OBS, ACT, slice(0, 2), slice(2, 4), comm_range)
+    model = ActorCritic(ModelConfig(name=name, hidden=16, critic=critic), A, OBS, ACT, slice(0, 2), slice(2, 4), comm_range)
     g = torch.Generator().manual_seed(1)
     obs = torch.randn(N, A, OBS, generator=g)
     with torch.no_grad():
@@ -103,7 +103,10 @@ def test_with_one_team_kl_coefficient_a_stale_agent_would_change_the_others():
 
 
 def old_update(model, optimizer, batch, cfg, kl_coeff: float, generator):
-    """The reference: the update as it was, one global clip and one team coefficient."""
+    """The reference: plain PPO with one team coefficient and one clip per network (the policy's
+    and, where it has parameters of its own, the critic's)."""
+    critic = {id(p) for p in model.critic_parameters()}
+    networks = [[p for p in model.parameters() if id(p) not in critic], [p for p in model.parameters() if id(p) in critic]]
     n, mb_size = len(batch), min(cfg.minibatch_size, len(batch))
     kl_total, steps = 0.0, 0
     for _ in range(cfg.epochs):
@@ -112,19 +115,21 @@ def old_update(model, optimizer, batch, cfg, kl_coeff: float, generator):
             loss, stats = ppo_loss(model, batch.take(perm[start : start + mb_size]), cfg, kl_coeff)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm or math.inf)
+            for params in networks:
+                if params:
+                    torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm or math.inf)
             optimizer.step()
             kl_total, steps = kl_total + stats["kl"].detach(), steps + 1
     kl = float(kl_total) / steps
     return kl_coeff * 1.5 if kl > 2 * cfg.kl_target else kl_coeff * 0.5 if kl < 0.5 * cfg.kl_target else kl_coeff
 
 
-@pytest.mark.parametrize("name", ["gppo", "mappo"])
-def test_a_shared_model_trains_exactly_as_before(name):
+@pytest.mark.parametrize("name, critic", [("gppo", "separate"), ("gppo", "shared"), ("mappo", "separate")])
+def test_a_shared_model_trains_as_plain_ppo_with_one_clip_per_network(name, critic):
     cfg = PPOConfig(minibatch_size=16, epochs=2, lr=1e-2, max_grad_norm=0.5, kl_target=1e-4)
     runs = []
     for step in (update, old_update):
-        model, batch = model_and_batch(name, comm_range=None)
+        model, batch = model_and_batch(name, comm_range=None, critic=critic)
         optimizer, shuffler = torch.optim.Adam(model.parameters(), lr=cfg.lr), torch.Generator().manual_seed(3)
         coeff = kl_coefficients(0.2, 1) if step is update else 0.2
         for _ in range(2):
@@ -154,3 +159,18 @@ def test_a_trainer_loads_an_old_checkpoints_single_kl_coefficient(tiny):
     trainer.load_state_dict(state)
     assert trainer.kl_coeff.tolist() == [0.05, 0.05]
     assert Trainer(tiny(model="gppo")).kl_coeff.shape == (1,)
+
+
+@pytest.mark.parametrize("name", ["gppo", "hetgppo"])
+def test_a_large_value_loss_never_shrinks_the_policys_step_of_a_separate_critic(name):
+    """The critic's gradient is clipped apart from the policy's: scaling the value loss a
+    thousandfold leaves every policy parameter exactly where it was."""
+    policies = []
+    for vf_coeff in (1.0, 1000.0):
+        cfg = PPOConfig(minibatch_size=16, epochs=2, lr=1e-2, max_grad_norm=0.2, vf_coeff=vf_coeff)
+        model, batch = model_and_batch(name, comm_range=None, critic="separate")
+        optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+        update(model, optimizer, batch, cfg, kl_coefficients(0.2, 1 if name == "gppo" else A), torch.Generator().manual_seed(3))
+        critic = {id(p) for p in model.critic_parameters()}
+        policies.append([p.detach().clone() for p in model.parameters() if id(p) not in critic])
+    assert all(torch.equal(a, b) for a, b in zip(*policies))

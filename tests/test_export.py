@@ -70,8 +70,9 @@ def observations(cfg, steps=3, num_envs=4):
 
 
 def scaled_mean(model, obs, env):
+    """The team's mean action as the environment executes it, in its units."""
     with torch.no_grad():
-        return model(obs)[0] * env.u_range
+        return model.executed(model(obs)[0]) * env.u_range
 
 
 def load_export(export_dir):

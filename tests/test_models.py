@@ -242,3 +242,29 @@ def test_without_value_norm_the_model_keeps_no_value_scale():
     before = model(random_obs(4))[2]
     model.fit_value_scale(torch.full((10, A), 1000.0))
     torch.testing.assert_close(model(random_obs(4))[2], before)
+
+
+@pytest.mark.parametrize("name", [n for n in MODELS if not MODELS[n].central_critic])
+def test_a_separate_critic_shares_no_parameter_with_the_policy(name):
+    model = make(name, critic="separate")
+    obs = random_obs(16)
+    mean, log_std, value = model(obs)
+    critic = {id(p) for p in model.critic_parameters()}
+    policy = [p for p in model.parameters() if id(p) not in critic]
+    value_grads = torch.autograd.grad(value.sum(), policy, allow_unused=True)
+    assert all(g is None or not g.any() for g in value_grads)  # the value loss never moves the policy
+    action_grads = torch.autograd.grad((mean.sum() + log_std.sum()), list(model.critic_parameters()), allow_unused=True)
+    assert all(g is None or not g.any() for g in action_grads)
+
+
+@pytest.mark.parametrize("name", ["gppo", "hetgppo"])
+def test_a_shared_critic_reads_the_policys_gnn(name):
+    model = make(name, critic="shared")
+    assert model.critic_parameters() == []
+    grad = torch.autograd.grad(model(random_obs(16))[2].sum(), list(model.gnn.parameters()))
+    assert any(g.abs().sum() > 0 for g in grad)
+    # Half the parameters of a separate critic's model: the policy's encoder and GNN are not repeated.
+    n_shared = sum(p.numel() for p in model.parameters())
+    n_separate = sum(p.numel() for p in make(name, critic="separate").parameters())
+    n_body = sum(p.numel() for m in (model.encoder, model.gnn) for p in m.parameters())
+    assert n_separate == n_shared + n_body

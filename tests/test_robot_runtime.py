@@ -105,7 +105,7 @@ def test_separate_robot_processes_act_bit_for_bit_as_the_in_process_team(teams, 
     world = SimWorld(cfg, head["seed"])
     model = policy_for(cfg, state, world.env)
     with torch.no_grad():
-        trained = (model(torch.tensor([t["obs"] for t in ticks]))[0] * world.env.u_range).numpy()
+        trained = (model.executed(model(torch.tensor([t["obs"] for t in ticks]))[0]) * world.env.u_range).numpy()
     for i in range(head["n_agents"]):
         logged = np.stack([as_f32(t["actions"][i]) for t in ticks])
         np.testing.assert_allclose(logged, trained[:, i, : logged.shape[1]], atol=1e-5, rtol=0)

@@ -13,6 +13,7 @@ from hetmarl.curriculum import Callback
 from hetmarl.errors import HetmarlError
 from hetmarl.evaluate import evaluate
 from hetmarl.logger import read_metrics
+from hetmarl.rundir import ADDED_LATER
 from hetmarl.threads import sigint_armed, sigint_deferred, torch_threads
 from hetmarl.training import train
 from test_checkpoint import comparable
@@ -159,29 +160,17 @@ def test_sigint_armed_keeps_a_handler_the_caller_installed():
         signal.signal(signal.SIGINT, before)
 
 
-def test_a_config_yaml_written_before_model_distribution_reads_as_squashed_mean(tmp_path):
+@pytest.mark.parametrize("section, key", list(ADDED_LATER))
+def test_a_config_yaml_written_before_a_key_reads_as_those_runs_trained(tmp_path, section, key):
     import yaml
 
     from hetmarl.rundir import read_config
 
     data = tiny_config("het_mass", "gppo").to_dict()
-    assert data["model"]["distribution"] == "tanh_normal"  # what a new run records
+    trained_with = ADDED_LATER[section, key]
+    assert data[section][key] != trained_with  # what a new run records differs
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
-    assert read_config(tmp_path / "config.yaml").model.distribution == "tanh_normal"
-    del data["model"]["distribution"]  # a run written before the key: it trained the squashed mean
+    assert getattr(getattr(read_config(tmp_path / "config.yaml"), section), key) == data[section][key]
+    del data[section][key]  # a run written before the key
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
-    assert read_config(tmp_path / "config.yaml").model.distribution == "squashed_mean"
-
-
-def test_a_config_yaml_written_before_value_norm_reads_as_trained_without_it(tmp_path):
-    import yaml
-
-    from hetmarl.rundir import read_config
-
-    data = tiny_config("het_mass", "gppo").to_dict()
-    assert data["model"]["value_norm"] is True  # what a new run records
-    (tmp_path / "config.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
-    assert read_config(tmp_path / "config.yaml").model.value_norm is True
-    del data["model"]["value_norm"]
-    (tmp_path / "config.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
-    assert read_config(tmp_path / "config.yaml").model.value_norm is False
+    assert getattr(getattr(read_config(tmp_path / "config.yaml"), section), key) == trained_with

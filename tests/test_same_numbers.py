@@ -1,8 +1,8 @@
 """Short runs give, bit for bit, the metrics and final weights recorded in tests/data/same_numbers.json
 before the training core was restructured (commit a0844a5), and a committed run resumed from its
-format-1 checkpoint trains the iteration it trained then. The records predate ``model.distribution``
-and ``model.value_norm``, so the short runs train with ``squashed_mean`` and without value
-normalisation, as every run whose config.yaml lacks those keys reads."""
+format-1 checkpoint trains the iteration it trained then. The records predate the keys of
+``rundir.ADDED_LATER``, so the short runs train with the values those keys list, as every run
+whose config.yaml lacks them reads."""
 
 import hashlib
 import json
@@ -15,6 +15,7 @@ import pytest
 from conftest import tiny_config
 from hetmarl.checkpoint import CheckpointDir, load_checkpoint
 from hetmarl.logger import read_metrics
+from hetmarl.rundir import ADDED_LATER
 from hetmarl.training import train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,7 +40,7 @@ def recorded_form(rows: list[dict]) -> list[dict]:
 @pytest.mark.parametrize("case", SHORT_RUNS)
 def test_a_short_run_gives_the_recorded_metrics_and_weights(tmp_path, case):
     want = RECORDED[case]
-    overrides = [*want["overrides"], "model.distribution=squashed_mean", "model.value_norm=false"]
+    overrides = [*want["overrides"], *(f"{section}.{key}={value}" for (section, key), value in ADDED_LATER.items())]
     result = train(tiny_config(want["scenario"], want["model"], overrides), out=tmp_path / "run", tensorboard=False)
     assert recorded_form(read_metrics(result.run_dir / "metrics.csv")) == want["metrics"]
     state = load_checkpoint(CheckpointDir(result.run_dir, 3).latest())

@@ -89,11 +89,22 @@ class ModelConfig:
     init_std: float = 1.0
     """Initial std of the policy's Gaussian, in units of each agent's action range (before the
     squash with tanh_normal; 1.0 explores all of the range)."""
+    policy_init_gain: float = 0.577
+    """Gain of the orthogonal init of the policy's output layer. 1/sqrt(3), the spread of
+    PyTorch's default Linear init, gives an initial policy whose mean varies with the state; 0.01
+    (a usual PPO choice) starts every state at the same action, and GPPO then stays deadlocked on
+    give_way (docs/give_way_plateau.md). A run whose config.yaml predates the key trained with 0.01."""
     distribution: str = "tanh_normal"
     """The policy's action distribution: ``tanh_normal``, a Gaussian over pre-squash actions
     whose sample the environment executes as its tanh (BenchMARL's); or ``squashed_mean``, a
     Gaussian around the tanh of the mean, clamped to the action range. A run whose config.yaml
     predates the key trained with ``squashed_mean``."""
+    critic: str = "separate"
+    """``separate``: the critic is a network of its own, with its own encoder and GNN of the
+    policy's architecture, and its gradient is clipped apart from the policy's; ``shared``: the
+    value head reads the policy's GNN output, so the value loss trains the layers the policy acts
+    through. mappo's central critic is always separate. A run whose config.yaml predates the key
+    trained with ``shared``."""
     value_norm: bool = True
     """The critic predicts returns standardised by the latest batch's mean and std (PopArt), so
     that its loss, and its share of the gradient through the layers it shares with the policy,
@@ -228,6 +239,7 @@ class Config:
         _non_negative_int("model.head_layers", m.head_layers)
         _non_negative_int("model.edge_layers", m.edge_layers)
         _in_open_unit("model.init_std", m.init_std, upper=math.inf)
+        _in_open_unit("model.policy_init_gain", m.policy_init_gain, upper=math.inf)
         if not math.isfinite(m.snd_target):
             raise HetmarlError(f"model.snd_target={m.snd_target!r} is out of range; it must be a finite number (negative: unconstrained)")
         _in_open_unit("model.snd_tau", m.snd_tau, upper=1.0)

@@ -27,7 +27,12 @@ CONFIG_FILE = "config.yaml"
 METRICS_FILE = "metrics.csv"
 CONFIG_SECTIONS = ("env", "model", "ppo", "train", "preset")
 """Top-level keys of every config.yaml train has written (``Config.to_dict``)."""
-ADDED_LATER = {("model", "distribution"): "squashed_mean", ("model", "value_norm"): False}
+ADDED_LATER = {
+    ("model", "distribution"): "squashed_mean",
+    ("model", "value_norm"): False,
+    ("model", "critic"): "shared",
+    ("model", "policy_init_gain"): 0.01,
+}
 """Keys that config.yaml files written before them lack, with the value those runs trained with
 (the key's default describes new runs)."""
 

@@ -2,12 +2,16 @@
 
 | name        | parameters | communication | critic                          |
 |-------------|------------|---------------|---------------------------------|
-| gppo        | shared     | GNN           | local (from h_i)                |
-| hetgppo     | per agent  | GNN           | local (from h_i)                |
-| ippo        | shared     | none          | local (from z_i)                |
+| gppo        | shared     | GNN           | local                           |
+| hetgppo     | per agent  | GNN           | local                           |
+| ippo        | shared     | none          | local                           |
 | gppo-index  | shared     | GNN           | local; one-hot agent index in the encoder input (explicit typing, §6.1) |
 | mappo       | shared     | none          | central: all agents' observations |
-| dico        | shared + per-agent deviations | GNN | local, from the shared network's h_i |
+| dico        | shared + per-agent deviations | GNN | local, of the shared network's form |
+
+A local critic values agent i from what agent i's policy sees. With ``model.critic=separate`` it
+is a network of its own, an encoder and GNN of the policy's architecture with their own
+parameters (per agent where the policy's are); with ``shared`` its head reads the policy's h_i.
 
 ``dico`` (models/dico.py) adds to a gppo network per-agent networks of the same architecture whose
 mean deviations are scaled so that the team's SND equals ``model.snd_target``.
@@ -41,6 +45,8 @@ from hetmarl.models.value_scale import ValueScale
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0
 DISTRIBUTIONS = ("tanh_normal", "squashed_mean")
 """``model.distribution``: where the tanh that bounds an action sits (see ``ActorCritic.executed``)."""
+CRITICS = ("separate", "shared")
+"""``model.critic``: whether the local critic has an encoder and GNN of its own."""
 
 
 @dataclass(frozen=True)
@@ -71,6 +77,7 @@ def check_model_config(cfg: ModelConfig) -> None:
     check_choice("model.neighbours", cfg.neighbours, NEIGHBOURS)
     check_choice("model.snd_on", cfg.snd_on, SND_BASES)
     check_choice("model.distribution", cfg.distribution, DISTRIBUTIONS)
+    check_choice("model.critic", cfg.critic, CRITICS)
     if cfg.snd_on == "executed" and cfg.distribution != "squashed_mean":
         raise HetmarlError(
             "model.snd_on=executed measures the clamped Gaussians of model.distribution=squashed_mean; "
@@ -112,7 +119,13 @@ class ActorCritic(nn.Module):
         message_args = (cfg.message_layers, act, cfg.aggregation, comm_range, cfg.edge_layers, cfg.edge_hidden)
         neighbour_args = (cfg.neighbours, cfg.max_neighbours)
         self.gnn = MessagePassing(groups, n_agents, h, *message_args, *neighbour_args) if self.family.comm else None
-        self.policy_head = AgentMLP(groups, n_agents, h, h, 2 * act_dim, cfg.head_layers + 1, act, activate_last=False, last_gain=0.01)
+        # The critic's own body: the same architecture as the policy's, with its own parameters.
+        self.separate_critic = cfg.critic == "separate" and not self.family.central_critic
+        if self.separate_critic:
+            self.critic_encoder = AgentMLP(groups, n_agents, enc_in, h, h, cfg.encoder_layers, act)
+            self.critic_gnn = MessagePassing(groups, n_agents, h, *message_args, *neighbour_args) if self.family.comm else None
+        head_args = (cfg.head_layers + 1, act)
+        self.policy_head = AgentMLP(groups, n_agents, h, h, 2 * act_dim, *head_args, activate_last=False, last_gain=cfg.policy_init_gain)
         with torch.no_grad():
             cast(AgentLinear, self.policy_head[-1]).bias[..., act_dim:] = math.log(cfg.init_std)
         if self.family.central_critic:
@@ -131,6 +144,8 @@ class ActorCritic(nn.Module):
             mean = mean + self.deviations.scale() * self.deviations(nodes, obs[..., self.pos_slice], obs[..., self.vel_slice])
         if self.family.central_critic:
             value = self.critic(obs.flatten(-2).unsqueeze(-2)).squeeze(-2)
+        elif self.separate_critic:
+            value = self.value_head(self.body(obs, self.critic_encoder, self.critic_gnn)[1]).squeeze(-1)
         else:
             value = self.value_head(hidden).squeeze(-1)
         if self.value_scale is not None:
@@ -149,15 +164,31 @@ class ActorCritic(nn.Module):
             head = self.critic if self.family.central_critic else self.value_head
             self.value_scale.fit(returns, cast(AgentLinear, head[-1]))
 
-    def shared_policy(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(node features, hidden, mean, log-std) of the policy before dico's deviations."""
+    def critic_parameters(self) -> list[nn.Parameter]:
+        """The parameters that only the value loss trains: the critic's own network where it has
+        one (``model.critic=separate``, mappo), none where the value head reads the policy's GNN."""
+        if self.family.central_critic:
+            return list(self.critic.parameters())
+        if not self.separate_critic:
+            return []
+        modules = [self.critic_encoder, self.value_head] + ([self.critic_gnn] if self.critic_gnn is not None else [])
+        return [p for m in modules for p in m.parameters()]
+
+    def body(self, obs: torch.Tensor, encoder: nn.Module, gnn: nn.Module | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(node features, hidden ``[..., A, hidden]``): an encoder and GNN (the policy's or the
+        critic's) applied to the observation without its absolute position."""
         nodes = obs.index_select(-1, self.keep)
         x = nodes
         if self.family.index:
             x = torch.cat([x, self.agent_index.expand(*obs.shape[:-1], self.n_agents)], dim=-1)
-        hidden = self.encoder(x)
-        if self.gnn is not None:
-            hidden = self.gnn(hidden, obs[..., self.pos_slice], obs[..., self.vel_slice])
+        hidden = encoder(x)
+        if gnn is not None:
+            hidden = gnn(hidden, obs[..., self.pos_slice], obs[..., self.vel_slice])
+        return nodes, hidden
+
+    def shared_policy(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(node features, hidden, mean, log-std) of the policy before dico's deviations."""
+        nodes, hidden = self.body(obs, self.encoder, self.gnn)
         out = self.policy_head(hidden)
         mean = torch.tanh(out[..., : self.act_dim]) if self.mean_is_squashed else out[..., : self.act_dim]
         return nodes, hidden, mean, out[..., self.act_dim :].clamp(LOG_STD_MIN, LOG_STD_MAX)

@@ -10,6 +10,9 @@ clipped per agent (agent k's gradient is the slice ``[k]`` of every per-agent ``
 tensor; shared layers, G = 1, keep one clip over all of them), and it has one KL coefficient per
 agent, adapted from that agent's own KL. A global clip or coefficient would let one agent's large
 loss shrink every other agent's step. A shared model keeps one clip and one coefficient.
+
+Where the critic is a network of its own (``ActorCritic.critic_parameters``), its gradient is
+clipped apart from the policy's, so that a large value loss never shrinks the policy's step.
 """
 
 from __future__ import annotations
@@ -117,6 +120,29 @@ def split_parameters(model: torch.nn.Module) -> tuple[list[torch.nn.Parameter], 
     return per_agent, [p for p in model.parameters() if id(p) not in ids]
 
 
+@dataclass(frozen=True)
+class ClipGroup:
+    """Parameters whose gradient is clipped together (``clip_gradients``), split as
+    ``split_parameters`` splits them."""
+
+    per_agent: list[torch.nn.Parameter]
+    shared: list[torch.nn.Parameter]
+
+
+def clip_groups(model: torch.nn.Module) -> list[ClipGroup]:
+    """The parameter sets clipped apart: the policy's and the critic's where the model's critic
+    has parameters of its own (``critic_parameters``), all of the model's as one set otherwise."""
+    per_agent, shared = split_parameters(model)
+    critic_of = getattr(model, "critic_parameters", None)
+    critic = {id(p) for p in critic_of()} if critic_of is not None else set()
+    if not critic:
+        return [ClipGroup(per_agent, shared)]
+    return [
+        ClipGroup([p for p in per_agent if id(p) not in critic], [p for p in shared if id(p) not in critic]),
+        ClipGroup([p for p in per_agent if id(p) in critic], [p for p in shared if id(p) in critic]),
+    ]
+
+
 def clip_gradients(per_agent: list[torch.nn.Parameter], shared: list[torch.nn.Parameter], max_norm: float | None) -> torch.Tensor:
     """Clip the shared parameters' gradient norm, and each agent's separately, to ``max_norm``;
     returns the norm of the whole gradient before clipping (``train/grad_norm``)."""
@@ -179,7 +205,7 @@ def update(
     # A team coefficient enters the loss as a Python number (ppo_loss's scalar path); per-agent
     # ones as a float32 tensor on the batch's device.
     loss_coeff = coeff.to(batch.obs.device, torch.float32) if per_agent_kl else float(coeff[0])
-    per_agent, shared = split_parameters(model)
+    groups = clip_groups(model)
     n = len(batch)
     mb_size = min(cfg.minibatch_size, n)
     totals: dict[str, torch.Tensor] = {}
@@ -193,7 +219,8 @@ def update(
             kl_agents = kl_agents + stats.pop("kl_agents").detach()
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            stats["grad_norm"] = clip_gradients(per_agent, shared, cfg.max_grad_norm)
+            norms = torch.stack([clip_gradients(g.per_agent, g.shared, cfg.max_grad_norm) for g in groups])
+            stats["grad_norm"] = norms.pow(2).sum().sqrt()
             if not (torch.isfinite(loss) and torch.isfinite(stats["grad_norm"])):
                 raise NonFiniteError(
                     f"training produced a non-finite loss ({loss.item():.3g}) or gradient; try a lower ppo.lr or ppo.max_grad_norm"
