@@ -107,8 +107,8 @@ class ModelConfig:
     trained with ``shared``."""
     value_norm: bool = True
     """The critic predicts returns standardised by the latest batch's mean and std (PopArt), so
-    that its loss, and its share of the gradient through the layers it shares with the policy,
-    does not grow with the reward scale. A run whose config.yaml predates the key trained without it."""
+    that its loss (and, with ``critic=shared``, its share of the gradient through the policy's
+    layers) does not grow with the reward scale. A run whose config.yaml predates the key trained without it."""
     snd_target: float = -1.0
     """``dico`` only: the team's SND (mean pairwise W2 distance of the agents' action
     distributions) that DiCo holds, in normalised action units (those of ``hetero/snd``). 0: a
