@@ -153,6 +153,20 @@ def test_reports_show_the_peers_side_by_side_result_of_their_scenarios(tmp_path)
     assert peer_lines(tmp_path, {"joint_passage": resolve_config("joint_passage", "fast")}) == []
 
 
+def test_a_settings_json_from_before_a_compared_key_reads_as_those_runs_trained():
+    from hetmarl.paper.peer import differences, settings_of
+    from hetmarl.presets import resolve_config
+
+    cfg = resolve_config("give_way", "fast")
+    older = settings_of(cfg)
+    del older["model.critic"], older["model.policy_init_gain"]  # written before they were compared
+    assert differences(older, cfg) == [
+        "model.critic shared (this report's runs: separate)",
+        "model.policy_init_gain 0.01 (this report's runs: 0.577)",
+    ]
+    assert differences(settings_of(cfg), cfg) == []
+
+
 def test_reports_show_other_presets_on_their_scenarios(tmp_path):
     from hetmarl.paper.preset_comparison import preset_lines
 

@@ -7,7 +7,8 @@ shows both sides' last returns and success, so a reader sees which of the two is
 
 A comparison may have been trained with other settings than the report's runs (another penalty,
 model width or batch). ``vs_peer.py`` records its own in ``settings.json`` (``settings_of``), and
-the report's line names every one that differs, or says that they are not recorded.
+the report's line names every one that differs, or says that they are not recorded. A
+settings.json that predates a compared key reads as ``rundir.ADDED_LATER`` says such runs trained.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from hetmarl.config import Config
+from hetmarl.rundir import ADDED_LATER
 
 LAST = 5
 """Iterations averaged for a side's final return: one batch's return is noisy."""
@@ -34,6 +36,8 @@ COMPARED = (
     "model.activation",
     "model.distribution",
     "model.value_norm",
+    "model.critic",
+    "model.policy_init_gain",
     "ppo.batch_size",
     "ppo.minibatch_size",
     "ppo.epochs",
@@ -57,6 +61,8 @@ def differences(recorded: dict[str, Any], cfg: Config) -> list[str]:
     """``KEY VALUE (this report's runs: VALUE)`` for every setting in which a recorded comparison
     and a report's run differ."""
     ours = json.loads(json.dumps(settings_of(cfg)))  # as settings.json holds them: lists, not tuples
+    # A settings.json written before a key was compared trained as a config.yaml without it reads.
+    recorded = {**{f"{s}.{k}": v for (s, k), v in ADDED_LATER.items() if f"{s}.{k}" in COMPARED}, **recorded}
 
     def shown(key: str, settings: dict[str, Any]) -> str:
         value = settings.get(key, "unset")
