@@ -204,6 +204,26 @@ def test_interrupted_runs_resume_and_others_restart(local_sweep, tmp_path):
     assert [learned(o.metrics) for o in again] == [learned(o.metrics) for o in outcomes]
 
 
+def test_an_interrupted_run_of_another_config_is_left_as_it_is(local_sweep, tmp_path):
+    """A checkpointed run that the changed sweep would train differently fails with one line, and
+    its checkpoint and metrics stay: restarting it would throw its training away."""
+    src, outcomes, _ = local_sweep
+    out = tmp_path / "out"
+    shutil.copytree(src, out)
+    runs = [out / o.run_id for o in outcomes]
+
+    def files() -> list[dict[str, bytes]]:
+        return [{p.name: p.read_bytes() for p in [run / "metrics.csv", *sorted((run / "checkpoints").iterdir())]} for run in runs]
+
+    for run in runs:
+        (run / RESULT_FILE).unlink()  # killed after its last checkpoint
+    before = files()
+    again = run_sweep(load_sweep(sweep_dict(set={**TINY_SET, "ppo.lr": 0.002})), out_dir=out, workers=1)
+    for outcome in again:
+        assert outcome.status == "failed" and "ppo.lr is 0.001 there and 0.002 in the sweep" in (outcome.error or ""), outcome
+    assert files() == before
+
+
 def _live_processes_in_group(pgid: int) -> list[int]:
     live = []
     for stat in Path("/proc").glob("[0-9]*/stat"):

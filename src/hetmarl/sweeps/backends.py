@@ -67,8 +67,14 @@ def _run_one(run: RunSpec, out: str) -> RunOutcome:
         if done is not None:  # finished by another sweep process meanwhile
             return done
         cfg = run.config()
-        # A checkpoint of another config (the sweep file changed) must not be continued.
-        resumed = CheckpointDir(run_dir, keep=1).latest() is not None and config_difference(run_dir, cfg) is None
+        # A checkpoint of another config (the sweep file or a default changed) is neither continued
+        # nor overwritten: its training would be lost.
+        checkpointed = CheckpointDir(run_dir, keep=1).latest() is not None
+        diff = config_difference(run_dir, cfg) if checkpointed else None
+        if diff is not None:
+            error = f"{run_dir} holds a checkpointed run unlike the sweep's: {diff}; give another --out or delete that directory"
+            return _failed(run, run_dir, error, start, worker)
+        resumed = checkpointed
         try:
             if resumed:
                 result = train(resume=run_dir, progress=False, iterations=cfg.train.iterations)
