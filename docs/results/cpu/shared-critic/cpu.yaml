@@ -1,0 +1,34 @@
+# The cpu scale (src/hetmarl/paper/scales/cpu.yaml) with the two model defaults that the committed
+# cpu reports trained with: the critic reading the policy's GNN (model.critic=shared) and the
+# policy's output layer at gain 0.01. Runs of that generation resume and extend under it:
+#     hetmarl reproduce NAME --scale docs/results/cpu/shared-critic/cpu.yaml --out docs/results
+# (named cpu.yaml, so that its runs and reports are those of docs/results/cpu/).
+description: the cpu scale with the critic on the policy's GNN and the output layer at gain 0.01 (the defaults before model.critic=separate)
+preset: fast
+judged: true
+# One checkpoint (and the best) per run, small enough to commit beside config.yaml and metrics.csv.
+set:
+  train.keep_checkpoints: 1
+  # The cpu reports of this generation trained before these two defaults changed.
+  model.critic: shared
+  model.policy_init_gain: 0.01
+scenarios:
+  het_mass: {iterations: 300, seeds: [0]}            # the paper's 300
+  give_way_paper: {iterations: 300, seeds: [0]}      # Fig. 4's 300 (9 M frames)
+  joint_passage_size: {iterations: 250, seeds: [0]}  # the paper's 800 do not fit two hours
+  # Fig. 8 needs a team that completes give_way in ideal simulation. With appendix B's robot-collision
+  # penalty from the start, both hetmarl and BenchMARL stop on the 6.2 plateau on most seeds
+  # (docs/give_way_plateau.md); without it HetGPPO solved every seed tried. The departure is stated
+  # in the report.
+  give_way:
+    iterations: 100
+    seeds: [0]
+    set: {env.kwargs.agent_collision_penalty: 0.0}
+  # The paper's 1 000 do not fit; Fig. 7's four runs (two models, two noise levels) at 100 fit one
+  # sitting on two cores, and a later invocation with a larger count extends them.
+  joint_passage: {iterations: 100, seeds: [0]}
+training_noise: [0.0, 0.2]
+noise_levels: [0.0, 2.0, 9]
+episodes: 100
+deploy_runs: 10
+deploy_seconds: 60.0
