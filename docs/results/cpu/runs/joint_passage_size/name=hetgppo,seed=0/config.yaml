@@ -29,7 +29,9 @@ model:
   neighbours: auto
   max_neighbours: 8
   init_std: 1.0
+  policy_init_gain: 0.01
   distribution: tanh_normal
+  critic: shared
   value_norm: true
   snd_target: -1.0
   snd_tau: 0.01
