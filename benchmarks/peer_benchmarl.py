@@ -26,7 +26,6 @@ import argparse
 import csv
 import importlib
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -133,8 +132,10 @@ class Recorder(Callback):
             success = f"{float(ended.float().mean()):.4f}" if len(ended) else ""
         entropy = ""
         if (group, "scale") in batch.keys(include_nested=True, leaves_only=True):
+            from hetmarl.ppo.distributions import entropy as gaussian_entropy  # hetmarl's own formula
+
             log_scale = batch.get((group, "scale")).log()  # [E, T, A, act_dim]
-            entropy = f"{float((log_scale + 0.5 + 0.5 * math.log(2 * math.pi)).sum(-1).mean()):.4f}"
+            entropy = f"{float(gaussian_entropy(log_scale).mean()):.4f}"
         self.row = [self.iteration, self.frames, f"{reward:.6g}", success, entropy, now - self.collect_started]
 
     def on_train_end(self, training_td, group):
