@@ -42,6 +42,23 @@ def test_a_rollout_split_in_two_continues_the_same_episodes():
     torch.testing.assert_close(second_stats.returns, whole_stats.returns)
 
 
+@pytest.mark.parametrize("model_name, critic", [("hetgppo", "separate"), ("hetgppo", "shared"), ("mappo", "separate")])
+def test_a_rollouts_values_are_the_critics_values_of_its_observations(model_name, critic):
+    # A critic of its own values the whole rollout in one pass after it; a shared one at each step.
+    cfg = tiny_config("het_mass", model_name, [f"model.critic={critic}"])
+    env = TeamEnv(cfg.env, num_envs=3, device="cpu", seed=0)
+    torch.manual_seed(0)
+    model = build_model(cfg.model, env)
+    assert model.value_is_separate == (critic == "separate")
+    env.seed(5)
+    rollout, _, carry = collect_rollout(env, model, 100, torch.Generator().manual_seed(0), time_limit=200, continues=True)
+    with torch.no_grad():
+        expected = model(rollout.obs)[2]
+        torch.testing.assert_close(rollout.values, expected, rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(rollout.next_values[:-1], expected[1:], rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(rollout.next_values[-1], model(carry.obs)[2], rtol=1e-5, atol=1e-5)
+
+
 def test_a_staggered_start_spreads_the_episodes_over_the_segment_and_each_env_finishes_one():
     cfg = tiny_config("het_mass", "hetgppo")
     env = TeamEnv(cfg.env, num_envs=8, device="cpu", seed=0)

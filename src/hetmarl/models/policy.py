@@ -136,21 +136,39 @@ class ActorCritic(nn.Module):
         self.deviations = Deviations(cfg, n_agents, len(keep), act_dim, comm_range, world_actions) if self.family.deviations else None
         self.value_scale = ValueScale() if cfg.value_norm else None
 
-    def forward(self, obs: torch.Tensor):
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        mean, log_std, value = self.act(obs)
+        return mean, log_std, self.value(obs) if value is None else value
+
+    def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """(mean, log-std, value): the policy, and the value only where it comes with the policy's
+        pass (a value head on the policy's GNN). None where the critic is a network of its own:
+        a rollout then values all its observations in one batched pass (``value``) afterwards."""
         nodes, hidden, mean, log_std = self.shared_policy(obs)
         if self.deviations is not None:
             # Onto the Gaussian's mean (after the tanh in squashed_mean), so the SND of the policy's
             # Gaussians is exactly r |Delta_i - Delta_j| (dico.py).
             mean = mean + self.deviations.scale() * self.deviations(nodes, obs[..., self.pos_slice], obs[..., self.vel_slice])
+        if self.value_is_separate:
+            return mean, log_std, None
+        return mean, log_std, self.scaled(self.value_head(hidden).squeeze(-1))
+
+    @property
+    def value_is_separate(self) -> bool:
+        """Whether the critic reads nothing of the policy's pass (``model.critic=separate``, mappo)."""
+        return self.separate_critic or self.family.central_critic
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        """The critic's value ``[..., A]`` of ``obs``."""
         if self.family.central_critic:
-            value = self.critic(obs.flatten(-2).unsqueeze(-2)).squeeze(-2)
-        elif self.separate_critic:
-            value = self.value_head(self.body(obs, self.critic_encoder, self.critic_gnn)[1]).squeeze(-1)
-        else:
-            value = self.value_head(hidden).squeeze(-1)
-        if self.value_scale is not None:
-            value = self.value_scale(value)
-        return mean, log_std, value
+            return self.scaled(self.critic(obs.flatten(-2).unsqueeze(-2)).squeeze(-2))
+        if self.separate_critic:
+            return self.scaled(self.value_head(self.body(obs, self.critic_encoder, self.critic_gnn)[1]).squeeze(-1))
+        return self.scaled(self.value_head(self.body(obs, self.encoder, self.gnn)[1]).squeeze(-1))
+
+    def scaled(self, value: torch.Tensor) -> torch.Tensor:
+        """The critic's output in the returns' units (``model.value_norm``)."""
+        return value if self.value_scale is None else self.value_scale(value)
 
     @property
     def value_unit(self) -> torch.Tensor | float:

@@ -9,8 +9,9 @@ each cut bootstraps from the value of the observation where the next rollout goe
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import torch
 
@@ -144,6 +145,18 @@ def collect(
     return rollout, stats
 
 
+VALUE_CHUNK = 8192
+"""Team observations per forward pass when a rollout's values are computed after it: large
+products, and activations that stay small."""
+
+
+def batched_value(value: Callable[[torch.Tensor], torch.Tensor], obs: torch.Tensor) -> torch.Tensor:
+    """``value`` over ``obs [T, E, A, obs_dim]`` in chunks of ``VALUE_CHUNK`` team observations."""
+    flat = obs.flatten(0, 1)
+    out = torch.cat([value(chunk) for chunk in flat.split(VALUE_CHUNK)])
+    return out.unflatten(0, obs.shape[:2])
+
+
 @torch.no_grad()
 def collect_rollout(
     env: TeamEnv,
@@ -165,7 +178,7 @@ def collect_rollout(
     multiples of ``steps``, and a termination restarts its env in place (checked here)."""
     time_limit = time_limit or steps
     buf: dict[str, list[torch.Tensor]] = {
-        k: [] for k in ("obs", "actions", "log_probs", "means", "log_stds", "values", "rewards", "terminated")
+        k: [] for k in ("obs", "actions", "log_probs", "means", "log_stds", "rewards", "terminated", "values")
     }
     c = carry if carry is not None else Carry.start(env, env.reset())
     obs = c.obs
@@ -174,21 +187,24 @@ def collect_rollout(
     if int(c.ep_length.max()) + steps > time_limit:
         raise RuntimeError(f"a time limit of {time_limit} steps falls inside a rollout of {steps}; start episodes on a rollout's step 0")
     finished_returns, finished_success, finished_extras = [], [], []
+    act = getattr(model, "act", model)  # ActorCritic.act, or any module returning all three
     for t in range(steps):
-        mean, log_std, value = model(obs)
+        mean, log_std, value = act(obs)
         if not torch.isfinite(mean).all():  # VMAS would fail on a NaN action with a bare assert
             raise NonFiniteError("training produced a non-finite policy output")
         action = mean if deterministic else D.sample(mean, log_std, generator)
         next_obs, reward, terminated, success, extras = env.step(D.executed(model, action))
-        for key, x in zip(buf, (obs, action, D.log_prob(action, mean, log_std), mean, log_std, value, reward, terminated)):
+        for key, x in zip(buf, (obs, action, D.log_prob(action, mean, log_std), mean, log_std, reward, terminated)):
             buf[key].append(x)
+        if value is not None:
+            buf["values"].append(value)
         c.add_step(reward, success, extras)
         last = t == steps - 1
         if last:
             # The rollout ends at the time limit, or is cut where the next one goes on: either way
             # the return is bootstrapped from the value of where each episode stands, before any
             # restart below.
-            _, _, final_value = model(next_obs)
+            final_obs = next_obs.clone()
         if terminated.any() or last:
             # Episodes that ended: a termination, or the time limit. An episode cut by the end of
             # the rollout, or restarted in place (below), is not counted there (incomplete).
@@ -207,11 +223,16 @@ def collect_rollout(
                 for i in done.nonzero().flatten().tolist():
                     next_obs[i] = env.reset_at(i)[i]  # only env i restarts; the others keep theirs
         obs = next_obs
-    stacked = {k: torch.stack(v) for k, v in buf.items()}
+    stacked = {k: torch.stack(v) for k, v in buf.items() if k != "values"}
+    if buf["values"]:
+        values = torch.cat([torch.stack(buf["values"]), act(final_obs)[2].unsqueeze(0)])
+    else:  # a critic of its own: every observation valued in one batched pass
+        values = batched_value(
+            cast(Callable[[torch.Tensor], torch.Tensor], model.value), torch.cat([stacked["obs"], final_obs.unsqueeze(0)])
+        )
     episode_end = stacked["terminated"].clone()
     episode_end[-1] = True  # the time limit ends every episode still running
-    next_values = torch.cat([stacked["values"][1:], final_value.unsqueeze(0)])
-    r = Rollout(**stacked, next_values=next_values, episode_end=episode_end)
+    r = Rollout(**stacked, values=values[:-1], next_values=values[1:], episode_end=episode_end)
     stats = EpisodeStats(
         returns=torch.cat(finished_returns),
         success=torch.cat(finished_success) if env.has_success else None,
