@@ -127,6 +127,26 @@ def test_a_ctrl_c_inside_sigint_deferred_is_raised_when_the_block_has_ended():
     assert done == ["the rest of the block"] and signal.getsignal(signal.SIGINT) is before
 
 
+def test_a_ctrl_c_held_back_by_sigint_deferred_reaches_the_handler_in_place():
+    seen = []
+
+    def handler(signum, frame):
+        seen.append(signum)
+        raise KeyboardInterrupt
+
+    before = signal.signal(signal.SIGINT, handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with sigint_deferred():
+                os.kill(os.getpid(), signal.SIGINT)
+                for _ in range(1000):  # the handler runs between bytecodes: give it some
+                    pass
+                assert seen == []  # held back while the block runs
+        assert seen == [signal.SIGINT]
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
 def test_sigint_deferred_without_a_ctrl_c_raises_nothing_and_restores_the_handler():
     before = signal.getsignal(signal.SIGINT)
     with sigint_deferred():

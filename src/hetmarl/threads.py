@@ -43,9 +43,11 @@ def torch_threads(n: int) -> Iterator[None]:
 
 @contextmanager
 def sigint_deferred() -> Iterator[None]:
-    """Hold Ctrl-C (SIGINT) back until the block ends, then raise it as ``KeyboardInterrupt``, so
-    that the block's writes happen all or none (the trainer's metrics row and the state it falls
-    back on). Main thread only, as every signal handler."""
+    """Hold Ctrl-C (SIGINT) back until the block ends, then hand it to the handler that was in
+    place (Python's own raises ``KeyboardInterrupt``), so that the block's writes happen all or
+    none (the trainer's metrics row and the state it falls back on). The handler sees it as if it
+    had just arrived: a sweep worker's records that its run is stopping, so that a second Ctrl-C
+    does not cut the final save short. Main thread only, as every signal handler."""
     caught: list[int] = []
     previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
     try:
@@ -53,7 +55,10 @@ def sigint_deferred() -> Iterator[None]:
     finally:
         signal.signal(signal.SIGINT, previous)
     if caught:
-        raise KeyboardInterrupt
+        if callable(previous):
+            previous(signal.SIGINT, None)
+        elif previous != signal.SIG_IGN:  # SIG_DFL, or a handler set outside Python
+            raise KeyboardInterrupt
 
 
 @contextmanager
