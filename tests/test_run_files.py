@@ -116,15 +116,31 @@ def test_torch_threads_restores_on_error():
 
 
 def test_a_ctrl_c_inside_sigint_deferred_is_raised_when_the_block_has_ended():
-    before = signal.getsignal(signal.SIGINT)
-    done = []
-    with pytest.raises(KeyboardInterrupt):
+    # Python's own handler, also where this test process inherited SIGINT ignored (started with &).
+    outer = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        done = []
+        with pytest.raises(KeyboardInterrupt):
+            with sigint_deferred():
+                os.kill(os.getpid(), signal.SIGINT)
+                for _ in range(1000):  # the handler runs between bytecodes: give it some
+                    pass
+                done.append("the rest of the block")
+        assert done == ["the rest of the block"] and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, outer)
+
+
+def test_a_ctrl_c_held_back_where_sigint_is_ignored_stays_ignored():
+    outer = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
         with sigint_deferred():
             os.kill(os.getpid(), signal.SIGINT)
-            for _ in range(1000):  # the handler runs between bytecodes: give it some
+            for _ in range(1000):
                 pass
-            done.append("the rest of the block")
-    assert done == ["the rest of the block"] and signal.getsignal(signal.SIGINT) is before
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, outer)
 
 
 def test_a_ctrl_c_held_back_by_sigint_deferred_reaches_the_handler_in_place():
