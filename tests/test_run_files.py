@@ -115,6 +115,13 @@ def test_torch_threads_restores_on_error():
     assert torch.get_num_threads() == previous
 
 
+def ctrl_c_now() -> None:
+    """Send this process a Ctrl-C and give its handler the bytecodes it runs between."""
+    os.kill(os.getpid(), signal.SIGINT)
+    for _ in range(1000):
+        pass
+
+
 def test_a_ctrl_c_inside_sigint_deferred_is_raised_when_the_block_has_ended():
     # Python's own handler, also where this test process inherited SIGINT ignored (started with &).
     outer = signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -122,9 +129,7 @@ def test_a_ctrl_c_inside_sigint_deferred_is_raised_when_the_block_has_ended():
         done = []
         with pytest.raises(KeyboardInterrupt):
             with sigint_deferred():
-                os.kill(os.getpid(), signal.SIGINT)
-                for _ in range(1000):  # the handler runs between bytecodes: give it some
-                    pass
+                ctrl_c_now()
                 done.append("the rest of the block")
         assert done == ["the rest of the block"] and signal.getsignal(signal.SIGINT) is signal.default_int_handler
     finally:
@@ -135,9 +140,7 @@ def test_a_ctrl_c_held_back_where_sigint_is_ignored_stays_ignored():
     outer = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         with sigint_deferred():
-            os.kill(os.getpid(), signal.SIGINT)
-            for _ in range(1000):
-                pass
+            ctrl_c_now()
         assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
     finally:
         signal.signal(signal.SIGINT, outer)
@@ -154,9 +157,7 @@ def test_a_ctrl_c_held_back_by_sigint_deferred_reaches_the_handler_in_place():
     try:
         with pytest.raises(KeyboardInterrupt):
             with sigint_deferred():
-                os.kill(os.getpid(), signal.SIGINT)
-                for _ in range(1000):  # the handler runs between bytecodes: give it some
-                    pass
+                ctrl_c_now()
                 assert seen == []  # held back while the block runs
         assert seen == [signal.SIGINT]
     finally:
@@ -175,9 +176,7 @@ def test_sigint_armed_gives_an_ignored_ctrl_c_back_for_the_block_only():
     try:
         with pytest.raises(KeyboardInterrupt):
             with sigint_armed():
-                os.kill(os.getpid(), signal.SIGINT)
-                for _ in range(1000):  # the handler runs between bytecodes: give it some
-                    pass
+                ctrl_c_now()
         assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
     finally:
         signal.signal(signal.SIGINT, before)
@@ -188,9 +187,7 @@ def test_sigint_armed_keeps_a_handler_the_caller_installed():
     before = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
     try:
         with sigint_armed():
-            os.kill(os.getpid(), signal.SIGINT)
-            for _ in range(1000):
-                pass
+            ctrl_c_now()
         assert caught == [signal.SIGINT]
     finally:
         signal.signal(signal.SIGINT, before)
