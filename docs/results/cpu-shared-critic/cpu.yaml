@@ -1,8 +1,7 @@
-# The cpu scale (src/hetmarl/paper/scales/cpu.yaml) with the two model defaults that the committed
-# cpu reports trained with: the critic reading the policy's GNN (model.critic=shared) and the
-# policy's output layer at gain 0.01. Runs of that generation resume and extend under it:
-#     hetmarl reproduce NAME --scale docs/results/cpu/shared-critic/cpu.yaml --out docs/results
-# (named cpu.yaml, so that its runs and reports are those of docs/results/cpu/).
+# The cpu scale (src/hetmarl/paper/scales/cpu.yaml) with the two model defaults that the reports
+# of this folder trained with: the critic reading the policy's GNN (model.critic=shared) and the
+# policy's output layer at gain 0.01. Named cpu.yaml, so that its runs and reports are those of a
+# folder named cpu/ (README.md says how to extend them).
 description: the cpu scale with the critic on the policy's GNN and the output layer at gain 0.01 (the defaults before model.critic=separate)
 preset: fast
 judged: true
