@@ -1,6 +1,7 @@
 """Where a give_way team is stuck: per-robot figures of one training-like rollout of a checkpoint.
 
     python benchmarks/diagnose_give_way.py RUN_DIR [--checkpoint last|best|FILE] [--envs 60]
+    python benchmarks/diagnose_give_way.py RUN_DIR --trace 25
 
 Plays one episode in every env with *sampled* actions (as training collects them) and prints,
 per robot: the fraction of its goal distance covered, whether it ends on its goal, its final
@@ -13,6 +14,12 @@ squashed_mean policy the squashing's gradient all but vanishes there). A robot p
 the recess whose commands sit in the dead zone gets no reward signal from exploring, which is
 one of the explanations of the plateau at a per-agent return of about 6.2 tested in
 docs/give_way_plateau.md.
+
+``--trace N`` instead plays one episode with mean actions and no observation noise (as ``hetmarl
+eval`` does) and prints every N steps, per robot: its x, whether it is on its goal, its command
+(m/s), the policy's std there (m/s, before the squash) and the critic's value of its
+observation. A team that reaches both goals and leaves them shows it there, and so does a critic
+that values the states on the way out above the goal.
 """
 
 from __future__ import annotations
@@ -82,14 +89,46 @@ def diagnose(run_dir: str, checkpoint: str = "last", envs: int = 60) -> dict:
     return {"run": run_dir, "checkpoint": path.name, "iteration": int(state["iteration"]), "return": float(ret.mean()), "robots": rows}
 
 
+@torch.no_grad()
+def trace(run_dir: str, checkpoint: str, every: int) -> None:
+    cfg, state, path = load_run(run_dir, checkpoint)
+    cfg.env.obs_noise = 0.0
+    env = TeamEnv(cfg.env, num_envs=1, seed=EVAL_SEED)
+    model = policy_for(cfg, state, env)
+    env.seed(EVAL_SEED)
+    obs = env.reset()
+    v_range = float(env.u_range[0, 0])
+    print(f"{run_dir} {path.name}: one episode, mean actions, no observation noise")
+    print("step " + " ".join(f"| {a.name}: x, home, command (m/s), |command|, std, value" for a in env.agents))
+    for t in range(cfg.env.max_steps):
+        mean, log_std, value = model(obs)
+        action = D.executed(model, mean)
+        if t % every == 0 or t == cfg.env.max_steps - 1:
+            cells = []
+            for i, a in enumerate(env.agents):
+                home = bool(torch.linalg.vector_norm(a.state.pos[0] - a.goal.state.pos[0]) < a.goal.shape.radius)
+                command = action[0, i].clamp(-1, 1) * v_range
+                speed, std = float(torch.linalg.vector_norm(command)), float(log_std[0, i].exp().mean()) * v_range
+                cells.append(
+                    f"| {float(a.state.pos[0, 0]):+.2f} {'yes' if home else 'no ':3s} ({float(command[0]):+.2f}, {float(command[1]):+.2f}) "
+                    f"{speed:.2f} {std:.2f} {float(value[0, i]):+.2f}"
+                )
+            print(f"{t:4d} " + " ".join(cells))
+        obs, _, _, _, _ = env.step(action)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("run_dir")
     ap.add_argument("--checkpoint", default="last")
     ap.add_argument("--envs", type=int, default=60)
+    ap.add_argument("--trace", type=int, metavar="N", help="trace one mean-action episode, printing every N steps")
     args = ap.parse_args()
     print(f"machine: {describe()}")
     torch.set_num_threads(1)
+    if args.trace:
+        trace(args.run_dir, args.checkpoint, args.trace)
+        return
     d = diagnose(args.run_dir, args.checkpoint, args.envs)
     print(f"{d['run']} {d['checkpoint']} (iteration {d['iteration']}): per-agent return {d['return']:.2f} (sampled actions)")
     keys = list(d["robots"][0])[1:]
