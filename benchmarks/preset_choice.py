@@ -36,10 +36,11 @@ from pathlib import Path
 
 import yaml
 
+from curves import Curve, nanmean, plot_curves, read_hetmarl
 from hetmarl.envs.registry import spec_for
 from hetmarl.machine import describe
 from hetmarl.paper.preset_comparison import WINDOW, first_held
-from vs_peer import Curve, evaluate_run, nanmean, plot_curves, read_hetmarl
+from vs_peer import evaluate_run
 
 ROOT = Path(__file__).resolve().parent.parent
 
