@@ -1,6 +1,6 @@
 """benchmarks/gpu_check.sh, the prepared GPU check, run on the CPU at a tiny size: its speed rows,
 its two fig4 passes, its packing, and its deadline and a SIGTERM, which must stop a reproduce
-cleanly and leave no process behind. Three runs of the script go side by side (~55 s)."""
+cleanly and leave no process behind. Three runs of the script go side by side (~75 s, the deadline run's)."""
 
 import argparse
 import csv
@@ -42,8 +42,10 @@ FULL = {
     "GPU_CHECK_FIG4_WORKERS": "1",  # one process trains both runs: half the start-up of two
     "GPU_CHECK_SECONDS": "300",
 }
-# The deadline: no speed section, fig4 asked for far more iterations than 45 s allow.
-DEADLINE_S = 45
+# The deadline: no speed section, fig4 asked for far more iterations than 75 s allow. It must fall
+# after the first fig4 run has written its config.yaml, which on 2 cores shared with other work
+# took more than 45 s.
+DEADLINE_S = 75
 DEADLINE = {
     "GPU_CHECK_SPEED": "0",
     "GPU_CHECK_FIG4_FIRST": "100000",
