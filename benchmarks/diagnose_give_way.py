@@ -34,6 +34,11 @@ from hetmarl.machine import describe
 from hetmarl.ppo import distributions as D
 
 
+def goal_distance(agent) -> torch.Tensor:
+    """``[E]``: each env's distance from ``agent`` to its goal."""
+    return torch.linalg.vector_norm(agent.state.pos - agent.goal.state.pos, dim=-1)
+
+
 @torch.no_grad()
 def diagnose(run_dir: str, checkpoint: str = "last", envs: int = 60) -> dict:
     cfg, state, path = load_run(run_dir, checkpoint)
@@ -43,7 +48,7 @@ def diagnose(run_dir: str, checkpoint: str = "last", envs: int = 60) -> dict:
     env.seed(EVAL_SEED)
     obs = env.reset()
     agents = env.agents
-    start = torch.stack([torch.linalg.vector_norm(a.state.pos - a.goal.state.pos, dim=-1) for a in agents], -1)
+    start = torch.stack([goal_distance(a) for a in agents], -1)
     v_range = float(env.u_range[0, 0])
     dead = float(scen.min_input_norm)
     generator = torch.Generator().manual_seed(EVAL_SEED)
@@ -61,10 +66,10 @@ def diagnose(run_dir: str, checkpoint: str = "last", envs: int = 60) -> dict:
         obs, reward, _, _, _ = env.step(action)
         ret += reward
         for i, a in enumerate(agents):
-            reached = torch.linalg.vector_norm(a.state.pos - a.goal.state.pos, dim=-1) < a.goal.shape.radius
+            reached = goal_distance(a) < a.goal.shape.radius
             on_goal_at[:, i] = torch.where((on_goal_at[:, i] < 0) & reached, t, on_goal_at[:, i])
     speeds, in_dead, stds, saturated = (torch.stack(x) for x in (speeds, in_dead, stds, saturated))  # [T, E, A]
-    final = torch.stack([torch.linalg.vector_norm(a.state.pos - a.goal.state.pos, dim=-1) for a in agents], -1)
+    final = torch.stack([goal_distance(a) for a in agents], -1)
     steps = torch.arange(cfg.env.max_steps).view(-1, 1)
     rows = []
     for i, a in enumerate(agents):
@@ -106,7 +111,7 @@ def trace(run_dir: str, checkpoint: str, every: int) -> None:
         if t % every == 0 or t == cfg.env.max_steps - 1:
             cells = []
             for i, a in enumerate(env.agents):
-                home = bool(torch.linalg.vector_norm(a.state.pos[0] - a.goal.state.pos[0]) < a.goal.shape.radius)
+                home = bool(goal_distance(a)[0] < a.goal.shape.radius)
                 command = action[0, i].clamp(-1, 1) * v_range
                 speed, std = float(torch.linalg.vector_norm(command)), float(log_std[0, i].exp().mean()) * v_range
                 cells.append(
