@@ -43,8 +43,7 @@ FULL = {
     "GPU_CHECK_SECONDS": "300",
 }
 # The deadline: no speed section, fig4 asked for far more iterations than 75 s allow. It must fall
-# after the first fig4 run has written its config.yaml, which on 2 cores shared with other work
-# took more than 45 s.
+# after the first fig4 run has written its config.yaml, also on a loaded 2-core machine.
 DEADLINE_S = 75
 DEADLINE = {
     "GPU_CHECK_SPEED": "0",
