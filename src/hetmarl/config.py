@@ -34,7 +34,7 @@ class EnvConfig:
     kwargs: dict = field(default_factory=dict)
     """Scenario keyword arguments, applied on top of the scenario's paper defaults."""
     max_steps: int | None = None
-    """Episode length (a time limit, which bootstraps). None: the scenario's default."""
+    """Episode length (a time limit, which ends the return: no value after it). None: the scenario's default."""
     obs_noise: float | None = None
     """Training observation noise: U(-sigma, sigma) added to every observation component.
     None: the scenario's default (0 for most)."""

@@ -1,9 +1,9 @@
 """Generalised advantage estimation, per agent.
 
 Each agent uses its own reward and its own value: tensors are ``[T, E, A]`` and the recursion
-runs over T only. Termination cuts the bootstrap (the value after it is zero); a time-limit
-truncation bootstraps from the value of the final observation, which the caller puts in
-``next_values`` at that step.
+runs over T only. Termination cuts the bootstrap (the value after it is zero); a truncation, an
+episode cut where it does not end, bootstraps from the value of the observation where it stands,
+which the caller puts in ``next_values`` at that step.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ def gae(
 
     Args:
         rewards, values, next_values: ``[T, E, A]``. ``next_values[t]`` is V(s_{t+1}); at a
-            truncation it is V(final observation), not the value of the reset state.
+            truncation it is V(observation at the cut), not the value of a reset state.
         terminated: ``[T, E]`` bool, the episode ended in a terminal state at step t.
         episode_end: ``[T, E]`` bool, terminated or truncated at step t (no recursion across it).
     """

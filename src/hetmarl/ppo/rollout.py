@@ -4,6 +4,10 @@
 restarting its environment in place. ``collect_rollout`` is the same loop for rollouts that go on
 from the episodes in progress at the end of the last one (``Carry``, for ``ppo.rollout_steps``):
 each cut bootstraps from the value of the observation where the next rollout goes on.
+
+The time limit is a termination: an episode's return is its reward over the scenario's episode
+length, the finite-horizon objective the paper trains for, so nothing is bootstrapped past it.
+The authors' RLlib runs and BenchMARL (TorchRL's ``VmasEnv``) count VMAS's step limit the same way.
 """
 
 from __future__ import annotations
@@ -169,9 +173,10 @@ def collect_rollout(
     continues: bool = False,
 ) -> tuple[Rollout, EpisodeStats, Carry | None]:
     """``steps`` steps in every env, from ``carry`` (None: a reset). Episodes end at a termination
-    or after ``time_limit`` steps (default ``steps``). ``continues``: the next rollout goes on from
-    the returned Carry, so nothing is cut here but the bootstrap; else episodes still running at
-    the end are cut (and counted only if they reached the time limit), and the Carry is None.
+    or after ``time_limit`` steps (default ``steps``), which is a termination too. ``continues``:
+    the next rollout goes on from the returned Carry, so nothing is cut here but the bootstrap;
+    else episodes still running at the end are cut (and counted only if they reached the time
+    limit), and the Carry is None.
 
     An episode's time limit may only fall on a rollout's last step: ``time_limit`` is a multiple
     of ``steps``, the first rollout starts from a reset or from a carry whose episodes stand at
@@ -183,10 +188,11 @@ def collect_rollout(
     c = carry if carry is not None else Carry.start(env, env.reset())
     obs = c.obs
     # Checked once here, not every step: no episode in progress may reach its time limit before
-    # the rollout's last step (there the cut bootstraps it; inside, the next value would not).
+    # the rollout's last step (there it is marked terminated; inside, a restart would hide it).
     if int(c.ep_length.max()) + steps > time_limit:
         raise RuntimeError(f"a time limit of {time_limit} steps falls inside a rollout of {steps}; start episodes on a rollout's step 0")
     finished_returns, finished_success, finished_extras = [], [], []
+    at_limit = torch.zeros_like(c.ep_whole)
     act = getattr(model, "act", model)  # ActorCritic.act, or any module returning all three
     for t in range(steps):
         mean, log_std, value = act(obs)
@@ -201,14 +207,15 @@ def collect_rollout(
         c.add_step(reward, success, extras)
         last = t == steps - 1
         if last:
-            # The rollout ends at the time limit, or is cut where the next one goes on: either way
-            # the return is bootstrapped from the value of where each episode stands, before any
-            # restart below.
+            # Where the rollout is cut and the next one goes on, the return is bootstrapped from
+            # the value of where each episode stands, before any restart below.
             final_obs = next_obs.clone()
         if terminated.any() or last:
             # Episodes that ended: a termination, or the time limit. An episode cut by the end of
             # the rollout, or restarted in place (below), is not counted there (incomplete).
             limit = c.ep_length >= time_limit
+            if last:
+                at_limit = limit.clone()
             done = terminated | limit
             counted = terminated | (limit & c.ep_whole)
             finished_returns.append(c.ep_return[counted].clone())
@@ -224,6 +231,7 @@ def collect_rollout(
                     next_obs[i] = env.reset_at(i)[i]  # only env i restarts; the others keep theirs
         obs = next_obs
     stacked = {k: torch.stack(v) for k, v in buf.items() if k != "values"}
+    stacked["terminated"][-1] |= at_limit  # the time limit ends an episode: no value after it
     if buf["values"]:
         values = torch.cat([torch.stack(buf["values"]), act(final_obs)[2].unsqueeze(0)])
     else:  # a critic of its own: every observation valued in one batched pass
