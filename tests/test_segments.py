@@ -7,14 +7,14 @@ import torch
 
 from conftest import tiny_config
 from hetmarl.checkpoint import CheckpointDir, load_checkpoint
+from hetmarl.config import TIME_LIMITS
 from hetmarl.curriculum import Callback
 from hetmarl.envs import TeamEnv
 from hetmarl.envs.scripted import scripted_give_way
 from hetmarl.errors import HetmarlError
 from hetmarl.logger import read_metrics
 from hetmarl.models import build_model
-from hetmarl.ppo import Carry, collect, collect_rollout
-from hetmarl.ppo.gae import gae
+from hetmarl.ppo import Carry, collect, collect_rollout, make_batch
 from hetmarl.presets import resolve_config
 from hetmarl.training import Trainer, TrainingInterrupted, iteration_seed, train
 from hetmarl.training.segments import SegmentCollector, staggered_start
@@ -39,22 +39,24 @@ def test_a_rollout_split_in_two_continues_the_same_episodes():
         torch.testing.assert_close(torch.cat([getattr(first, key), getattr(second, key)]), getattr(whole, key), rtol=0, atol=0)
     # The cut bootstraps from the value where the second part goes on, as inside one rollout.
     torch.testing.assert_close(first.next_values[-1], second.values[0], rtol=0, atol=0)
-    assert bool(first.episode_end[-1].all()) and not bool(first.terminated[-1].any())
-    # Where the episodes reach their time limit, it ends them as a termination does.
-    assert bool(second.terminated[-1].all()) and bool(whole.terminated[-1].all())
+    assert bool(first.episode_end[-1].all()) and not bool(first.terminated[-1].any() or first.at_limit.any())
+    # Where the episodes reach their time limit, both rollouts mark it.
+    assert bool(second.at_limit[-1].all()) and bool(whole.at_limit[-1].all())
     torch.testing.assert_close(second_stats.returns, whole_stats.returns)
 
 
-def test_the_time_limit_ends_the_return_with_no_value_after_it():
-    cfg = tiny_config("het_mass", "hetgppo")  # het_mass never terminates: only the limit ends it
+@pytest.mark.parametrize("time_limit", TIME_LIMITS)
+def test_the_time_limit_ends_the_return_or_bootstraps_as_ppo_time_limit_says(time_limit):
+    cfg = tiny_config("het_mass", "hetgppo", [f"ppo.time_limit={time_limit}"])  # het_mass never terminates
     env = TeamEnv(cfg.env, num_envs=2, device="cpu", seed=0)
     torch.manual_seed(0)
     model = build_model(cfg.model, env)
     rollout, _ = collect(env, model, 200, torch.Generator().manual_seed(0))
-    assert not bool(rollout.terminated[:-1].any()) and bool(rollout.terminated[-1].all())
-    _, returns = gae(rollout.rewards, rollout.values, rollout.next_values, rollout.terminated, rollout.episode_end, 0.99, 0.9)
-    torch.testing.assert_close(returns[-1], rollout.rewards[-1])  # the last step's target: its reward only
-    assert bool((rollout.next_values[-1] != 0).any())  # not because the critic values the end at 0
+    assert not bool(rollout.terminated.any()) and not bool(rollout.at_limit[:-1].any()) and bool(rollout.at_limit[-1].all())
+    last_step_targets = make_batch(rollout, cfg.ppo).returns[-2:]  # the last step's two envs
+    after = 0.0 if time_limit == "terminal" else cfg.ppo.gamma * rollout.next_values[-1]
+    torch.testing.assert_close(last_step_targets, rollout.rewards[-1] + after)
+    assert bool((rollout.next_values[-1] != 0).any())  # the two differ: the critic does not value the end at 0
 
 
 @pytest.mark.parametrize("model_name, critic", [("hetgppo", "separate"), ("hetgppo", "shared"), ("mappo", "separate")])

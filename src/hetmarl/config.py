@@ -22,6 +22,9 @@ from typing import Any
 
 from hetmarl.errors import HetmarlError
 
+TIME_LIMITS = ("terminal", "bootstrap")
+"""What ``ppo.time_limit`` may say an episode's time limit is to its return."""
+
 DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("fp32", "bf16", "auto")
 """``train.precision``: of the update's forward pass; auto is bf16 where the hardware has it."""
@@ -34,7 +37,7 @@ class EnvConfig:
     kwargs: dict = field(default_factory=dict)
     """Scenario keyword arguments, applied on top of the scenario's paper defaults."""
     max_steps: int | None = None
-    """Episode length (a time limit, which ends the return: no value after it). None: the scenario's default."""
+    """Episode length (a time limit; ``ppo.time_limit`` says what it is to the return). None: the scenario's default."""
     obs_noise: float | None = None
     """Training observation noise: U(-sigma, sigma) added to every observation component.
     None: the scenario's default (0 for most)."""
@@ -144,6 +147,11 @@ class PPOConfig:
     """Discount factor."""
     gae_lambda: float = 0.9
     """GAE lambda."""
+    time_limit: str = "terminal"
+    """What reaching ``env.max_steps`` is to the return: ``terminal``, it ends there (no value
+    after it; the paper's finite-horizon return, as the authors' RLlib runs and BenchMARL count it),
+    or ``bootstrap``, the critic's value of the final observation stands for the rest. A cut where
+    the episode goes on in the next iteration (``rollout_steps``) always bootstraps."""
     entropy_coeff: float = 0.0
     """Entropy bonus coefficient."""
     mean_penalty: float = 0.0
@@ -256,6 +264,7 @@ class Config:
         _in_open_unit("ppo.clip", p.clip, upper=math.inf)
         _in_unit("ppo.gamma", p.gamma)
         _in_unit("ppo.gae_lambda", p.gae_lambda)
+        check_choice("ppo.time_limit", p.time_limit, TIME_LIMITS)
         _in_open_unit("ppo.lr", p.lr, upper=1.0)
         for key in ("entropy_coeff", "kl_coeff", "vf_coeff", "mean_penalty"):
             _non_negative(f"ppo.{key}", getattr(p, key))

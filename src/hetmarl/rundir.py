@@ -32,6 +32,7 @@ ADDED_LATER = {
     ("model", "value_norm"): False,
     ("model", "critic"): "shared",
     ("model", "policy_init_gain"): 0.01,
+    ("ppo", "time_limit"): "bootstrap",
 }
 """Keys that config.yaml files written before them lack, with the value those runs trained with
 (the key's default describes new runs)."""

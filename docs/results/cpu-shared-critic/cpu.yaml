@@ -8,9 +8,10 @@ judged: true
 # One checkpoint (and the best) per run, small enough to commit beside config.yaml and metrics.csv.
 set:
   train.keep_checkpoints: 1
-  # The cpu reports of this generation trained before these two defaults changed.
+  # The cpu reports of this generation trained before these defaults changed.
   model.critic: shared
   model.policy_init_gain: 0.01
+  ppo.time_limit: bootstrap
 scenarios:
   het_mass: {iterations: 300, seeds: [0]}            # the paper's 300
   give_way_paper: {iterations: 300, seeds: [0]}      # Fig. 4's 300 (9 M frames)

@@ -5,9 +5,9 @@ restarting its environment in place. ``collect_rollout`` is the same loop for ro
 from the episodes in progress at the end of the last one (``Carry``, for ``ppo.rollout_steps``):
 each cut bootstraps from the value of the observation where the next rollout goes on.
 
-The time limit is a termination: an episode's return is its reward over the scenario's episode
-length, the finite-horizon objective the paper trains for, so nothing is bootstrapped past it.
-The authors' RLlib runs and BenchMARL (TorchRL's ``VmasEnv``) count VMAS's step limit the same way.
+``Rollout.terminated`` is the simulator's termination; ``Rollout.at_limit`` marks where an episode
+reached its time limit (always a rollout's last step), and ``ppo.time_limit`` decides in
+``make_batch`` whether that ends the return too.
 """
 
 from __future__ import annotations
@@ -40,6 +40,8 @@ class Rollout:
     rewards: torch.Tensor
     terminated: torch.Tensor
     episode_end: torch.Tensor
+    at_limit: torch.Tensor
+    """The episode reached its time limit at step t (only ever on the last step)."""
 
     @property
     def frames(self) -> int:
@@ -173,7 +175,7 @@ def collect_rollout(
     continues: bool = False,
 ) -> tuple[Rollout, EpisodeStats, Carry | None]:
     """``steps`` steps in every env, from ``carry`` (None: a reset). Episodes end at a termination
-    or after ``time_limit`` steps (default ``steps``), which is a termination too. ``continues``:
+    or after ``time_limit`` steps (default ``steps``). ``continues``:
     the next rollout goes on from the returned Carry, so nothing is cut here but the bootstrap;
     else episodes still running at the end are cut (and counted only if they reached the time
     limit), and the Carry is None.
@@ -188,7 +190,7 @@ def collect_rollout(
     c = carry if carry is not None else Carry.start(env, env.reset())
     obs = c.obs
     # Checked once here, not every step: no episode in progress may reach its time limit before
-    # the rollout's last step (there it is marked terminated; inside, a restart would hide it).
+    # the rollout's last step (there ``at_limit`` marks it; inside, the next value would not be its own).
     if int(c.ep_length.max()) + steps > time_limit:
         raise RuntimeError(f"a time limit of {time_limit} steps falls inside a rollout of {steps}; start episodes on a rollout's step 0")
     finished_returns, finished_success, finished_extras = [], [], []
@@ -207,8 +209,8 @@ def collect_rollout(
         c.add_step(reward, success, extras)
         last = t == steps - 1
         if last:
-            # Where the rollout is cut and the next one goes on, the return is bootstrapped from
-            # the value of where each episode stands, before any restart below.
+            # Where each episode stands, before any restart below: the bootstrap where the next
+            # rollout goes on (and at the time limit with ppo.time_limit=bootstrap).
             final_obs = next_obs.clone()
         if terminated.any() or last:
             # Episodes that ended: a termination, or the time limit. An episode cut by the end of
@@ -231,7 +233,6 @@ def collect_rollout(
                     next_obs[i] = env.reset_at(i)[i]  # only env i restarts; the others keep theirs
         obs = next_obs
     stacked = {k: torch.stack(v) for k, v in buf.items() if k != "values"}
-    stacked["terminated"][-1] |= at_limit  # the time limit ends an episode: no value after it
     if buf["values"]:
         values = torch.cat([torch.stack(buf["values"]), act(final_obs)[2].unsqueeze(0)])
     else:  # a critic of its own: every observation valued in one batched pass
@@ -240,7 +241,9 @@ def collect_rollout(
         )
     episode_end = stacked["terminated"].clone()
     episode_end[-1] = True  # the time limit ends every episode still running
-    r = Rollout(**stacked, values=values[:-1], next_values=values[1:], episode_end=episode_end)
+    limit_mask = torch.zeros_like(episode_end)
+    limit_mask[-1] = at_limit
+    r = Rollout(**stacked, values=values[:-1], next_values=values[1:], episode_end=episode_end, at_limit=limit_mask)
     stats = EpisodeStats(
         returns=torch.cat(finished_returns),
         success=torch.cat(finished_success) if env.has_success else None,

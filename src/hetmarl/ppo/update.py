@@ -52,15 +52,9 @@ class Batch:
 
 
 def make_batch(rollout: Rollout, cfg: PPOConfig) -> Batch:
-    adv, returns = gae(
-        rollout.rewards,
-        rollout.values,
-        rollout.next_values,
-        rollout.terminated,
-        rollout.episode_end,
-        cfg.gamma,
-        cfg.gae_lambda,
-    )
+    """The rollout's samples with their advantages (standardised per agent) and value targets."""
+    ends_return = rollout.terminated | rollout.at_limit if cfg.time_limit == "terminal" else rollout.terminated
+    adv, returns = gae(rollout.rewards, rollout.values, rollout.next_values, ends_return, rollout.episode_end, cfg.gamma, cfg.gae_lambda)
     flat = lambda x: x.flatten(0, 1)  # noqa: E731  [T, E, ...] -> [N, ...]
     adv = flat(adv)
     adv = (adv - adv.mean(0)) / (adv.std(0) + 1e-8)  # per agent

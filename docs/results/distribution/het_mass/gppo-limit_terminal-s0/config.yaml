@@ -42,6 +42,7 @@ ppo:
   clip: 0.2
   gamma: 0.99
   gae_lambda: 0.9
+  time_limit: terminal
   entropy_coeff: 0.0
   mean_penalty: 0.0
   kl_coeff: 0.01
