@@ -159,10 +159,11 @@ def test_a_settings_json_from_before_a_compared_key_reads_as_those_runs_trained(
 
     cfg = resolve_config("give_way", "fast")
     older = settings_of(cfg)
-    del older["model.critic"], older["model.policy_init_gain"]  # written before they were compared
+    del older["model.critic"], older["model.policy_init_gain"], older["ppo.time_limit"]  # written before they were compared
     assert differences(older, cfg) == [
         "model.critic shared (this report's runs: separate)",
         "model.policy_init_gain 0.01 (this report's runs: 0.577)",
+        "ppo.time_limit bootstrap (this report's runs: terminal)",
     ]
     assert differences(settings_of(cfg), cfg) == []
 

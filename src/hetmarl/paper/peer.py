@@ -43,6 +43,7 @@ COMPARED = (
     "ppo.epochs",
     "ppo.lr",
     "ppo.entropy_coeff",
+    "ppo.time_limit",
 )
 """The settings, besides the scenario's kwargs, that make two trainings of one scenario the same task
 and trainer budget."""
