@@ -175,10 +175,9 @@ def collect_rollout(
     continues: bool = False,
 ) -> tuple[Rollout, EpisodeStats, Carry | None]:
     """``steps`` steps in every env, from ``carry`` (None: a reset). Episodes end at a termination
-    or after ``time_limit`` steps (default ``steps``). ``continues``:
-    the next rollout goes on from the returned Carry, so nothing is cut here but the bootstrap;
-    else episodes still running at the end are cut (and counted only if they reached the time
-    limit), and the Carry is None.
+    or after ``time_limit`` steps (default ``steps``). ``continues``: the next rollout goes on from
+    the returned Carry, so nothing is cut here but the bootstrap; else episodes still running at
+    the end are cut (and counted only if they reached the time limit), and the Carry is None.
 
     An episode's time limit may only fall on a rollout's last step: ``time_limit`` is a multiple
     of ``steps``, the first rollout starts from a reset or from a carry whose episodes stand at

@@ -3,7 +3,8 @@
 With T = ``ppo.rollout_steps`` each iteration runs T steps in ``ceil(batch_size / T)``
 environments, so it waits for T simulator steps instead of a whole episode. An environment's
 episode goes on in the next iteration (``Carry``), and each iteration's last step bootstraps from
-the value of where the episode stands, unless the episode reaches its time limit there. Three words name the spans of iterations:
+the value of where the episode stands, unless the episode reaches its time limit there. Three
+words name the spans of iterations:
 
 - a round: the S = ``max_steps / T`` iterations in which every environment completes one episode;
   ``rollout/*`` is computed over a round's episodes where it ends (``Collection.episodes``);
