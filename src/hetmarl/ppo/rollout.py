@@ -193,7 +193,7 @@ def collect_rollout(
     if int(c.ep_length.max()) + steps > time_limit:
         raise RuntimeError(f"a time limit of {time_limit} steps falls inside a rollout of {steps}; start episodes on a rollout's step 0")
     finished_returns, finished_success, finished_extras = [], [], []
-    at_limit = torch.zeros_like(c.ep_whole)
+    at_limit = torch.zeros(steps, *c.ep_whole.shape, dtype=torch.bool, device=c.ep_whole.device)
     act = getattr(model, "act", model)  # ActorCritic.act, or any module returning all three
     for t in range(steps):
         mean, log_std, value = act(obs)
@@ -216,7 +216,7 @@ def collect_rollout(
             # the rollout, or restarted in place (below), is not counted there (incomplete).
             limit = c.ep_length >= time_limit
             if last:
-                at_limit = limit.clone()
+                at_limit[-1] = limit
             done = terminated | limit
             counted = terminated | (limit & c.ep_whole)
             finished_returns.append(c.ep_return[counted].clone())
@@ -240,9 +240,7 @@ def collect_rollout(
         )
     episode_end = stacked["terminated"].clone()
     episode_end[-1] = True  # the time limit ends every episode still running
-    limit_mask = torch.zeros_like(episode_end)
-    limit_mask[-1] = at_limit
-    r = Rollout(**stacked, values=values[:-1], next_values=values[1:], episode_end=episode_end, at_limit=limit_mask)
+    r = Rollout(**stacked, values=values[:-1], next_values=values[1:], episode_end=episode_end, at_limit=at_limit)
     stats = EpisodeStats(
         returns=torch.cat(finished_returns),
         success=torch.cat(finished_success) if env.has_success else None,
